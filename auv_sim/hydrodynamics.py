@@ -1,0 +1,143 @@
+"""Prestero's 6-DOF hydrodynamic model in the body frame, in plain NumPy (no MuJoCo).
+
+Body velocity nu = [u, v, w, p, q, r] (SNAME, relative to the water). The total hydrodynamic
+generalised force is  -M_A nu_dot - C_A(nu) nu + drag + lift + fins + propulsion;
+this module gives every term except -M_A nu_dot, which the plant applies exactly.
+
+The combined coefficients of Prestero's App. B (X_wq, Z_uq, M_uw, ...) hold both the added-mass
+Coriolis/Munk parts and body/fin lift. The added-mass part is computed here from M_A
+(Fossen's C_A), and "lift" is the remainder, combined minus added-mass part, so the sum
+equals Prestero's equations exactly and each physical effect can be switched alone
+(see docs/physics.md).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .coefficients import CoefficientError, CoefficientSet
+
+U, V, W, P, Q, R = range(6)
+_VAR = {"u": U, "v": V, "w": W, "p": P, "q": Q, "r": R}
+_AXIS = {"X": 0, "Y": 1, "Z": 2, "K": 3, "M": 4, "N": 5}
+
+# Combined quadratic terms: name -> (axis, var_i, var_j); the term is c * nu_i * nu_j.
+COMBINED_TERMS = {
+    "X_wq": "wq", "X_qq": "qq", "X_vr": "vr", "X_rr": "rr",
+    "Y_ur": "ur", "Y_wp": "wp", "Y_pq": "pq", "Y_uv": "uv",
+    "Z_uq": "uq", "Z_vp": "vp", "Z_rp": "rp", "Z_uw": "uw",
+    "M_uq": "uq", "M_vp": "vp", "M_rp": "rp", "M_uw": "uw",
+    "N_ur": "ur", "N_wp": "wp", "N_pq": "pq", "N_uv": "uv",
+}
+# Quadratic drag: name -> var; the term is c * nu_var * |nu_var|.
+DRAG_TERMS = {
+    "X_uu": "u", "Y_vv": "v", "Y_rr": "r", "Z_ww": "w", "Z_qq": "q",
+    "K_pp": "p", "M_ww": "w", "M_qq": "q", "N_vv": "v", "N_rr": "r",
+}
+# Fin lift: name -> fin ("s" stern plane, "r" rudder); the term is c * u^2 * delta.
+FIN_TERMS = {"Z_uuds": "s", "M_uuds": "s", "Y_uudr": "r", "N_uudr": "r"}
+
+# M_A entries: (row, col) -> coefficient name; M_A = -derivative.
+_ADDED_MASS_ENTRIES = {
+    (U, U): "X_udot", (V, V): "Y_vdot", (V, R): "Y_rdot", (W, W): "Z_wdot", (W, Q): "Z_qdot",
+    (P, P): "K_pdot", (Q, W): "M_wdot", (Q, Q): "M_qdot", (R, V): "N_vdot", (R, R): "N_rdot",
+}
+
+
+@dataclass(frozen=True)
+class Effects:
+    """Switches for each physical effect; all on is Prestero's full model."""
+
+    added_mass: bool = True           # -M_A nu_dot (applied by the plant)
+    added_mass_coriolis: bool = True  # -C_A(nu) nu, Coriolis and Munk terms from M_A
+    drag: bool = True
+    lift: bool = True                 # body and fin lift (combined coefficients minus added-mass part)
+    fins: bool = True
+    propulsion: bool = True
+    restoring: bool = True            # weight at the CG and buoyancy at the CB
+
+
+def added_mass_matrix(cs: CoefficientSet) -> np.ndarray:
+    """The 6x6 added-mass matrix M_A (positive definite, body frame, about the CB)."""
+    ma = np.zeros((6, 6))
+    for (i, j), name in _ADDED_MASS_ENTRIES.items():
+        ma[i, j] = -cs[name]
+    if not np.allclose(ma, ma.T, rtol=1e-9, atol=1e-12):
+        raise CoefficientError(
+            f"{cs.name}: added-mass matrix is not symmetric (need Z_qdot = M_wdot, Y_rdot = N_vdot)")
+    if np.linalg.eigvalsh(ma).min() < 0:
+        raise CoefficientError(f"{cs.name}: added-mass matrix is not positive semi-definite")
+    return ma
+
+
+def cross(a, b) -> np.ndarray:
+    """3-vector cross product (np.cross costs ~30 us per call here, this ~2 us)."""
+    return np.array((a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]))
+
+
+def coriolis_added_mass(ma: np.ndarray, nu: np.ndarray) -> np.ndarray:
+    """-C_A(nu) nu for a symmetric M_A (Fossen 2011, eq. 6.43): [a x w; a x v + b x w]."""
+    h = ma @ nu
+    a, b = h[:3], h[3:]
+    v, w = nu[:3], nu[3:]
+    return np.concatenate((cross(a, w), cross(a, v) + cross(b, w)))
+
+
+def _monomial_coefficient(ma: np.ndarray, axis: int, i: int, j: int) -> float:
+    """Coefficient of nu_i nu_j in component ``axis`` of -C_A(nu) nu (polarisation of a quadratic form)."""
+    ei, ej = np.eye(6)[i], np.eye(6)[j]
+    f = lambda x: coriolis_added_mass(ma, x)[axis]  # noqa: E731
+    return f(ei) if i == j else f(ei + ej) - f(ei) - f(ej)
+
+
+class Hydrodynamics:
+    """Body-frame hydrodynamic forces of one coefficient set, precomputed as small matrices."""
+
+    def __init__(self, cs: CoefficientSet, effects: Effects = Effects()):
+        if cs.kind != "nonlinear":
+            raise CoefficientError(
+                f"coefficient set {cs.name!r} is {cs.kind}: the nonlinear plant needs a nonlinear set")
+        self.cs, self.effects = cs, effects
+        self.M_A = added_mass_matrix(cs)
+        pairs = sorted({tuple(sorted((_VAR[s[0]], _VAR[s[1]]))) for s in COMBINED_TERMS.values()})
+        self._pi = np.array([p[0] for p in pairs])
+        self._pj = np.array([p[1] for p in pairs])
+        self.lift_matrix = np.zeros((6, len(pairs)))
+        for name, (a, b) in COMBINED_TERMS.items():
+            axis, i, j = _AXIS[name[0]], _VAR[a], _VAR[b]
+            k = pairs.index(tuple(sorted((i, j))))
+            self.lift_matrix[axis, k] += cs[name] - _monomial_coefficient(self.M_A, axis, i, j)
+        self.drag_matrix = np.zeros((6, 6))
+        for name, var in DRAG_TERMS.items():
+            self.drag_matrix[_AXIS[name[0]], _VAR[var]] = cs[name]
+        self.fin_matrix = np.zeros((6, 2))
+        for name, fin in FIN_TERMS.items():
+            self.fin_matrix[_AXIS[name[0]], 0 if fin == "s" else 1] = cs[name]
+        self.propulsion = np.zeros(6)
+        self.propulsion[0], self.propulsion[3] = cs["X_prop"], cs["K_prop"]
+
+    def lift_coefficients(self) -> dict[str, float]:
+        """The lift part of each combined coefficient (combined minus added-mass part)."""
+        out = {}
+        for name, (a, b) in COMBINED_TERMS.items():
+            axis, i, j = _AXIS[name[0]], _VAR[a], _VAR[b]
+            out[name] = self.cs[name] - _monomial_coefficient(self.M_A, axis, i, j)
+        return out
+
+    def force(self, nu_r: np.ndarray, stern_rad: float, rudder_rad: float = 0.0) -> np.ndarray:
+        """Body-frame hydrodynamic force/moment [X Y Z K M N] without -M_A nu_dot and restoring."""
+        e = self.effects
+        tau = np.zeros(6)
+        if e.added_mass_coriolis:
+            tau += coriolis_added_mass(self.M_A, nu_r)
+        if e.lift:
+            tau += self.lift_matrix @ (nu_r[self._pi] * nu_r[self._pj])
+        if e.drag:
+            tau += self.drag_matrix @ (nu_r * np.abs(nu_r))
+        if e.fins:
+            tau += self.fin_matrix @ (nu_r[U] ** 2 * np.array((stern_rad, rudder_rad)))
+        if e.propulsion:
+            tau += self.propulsion
+        return tau
