@@ -105,7 +105,8 @@ class RemusPlant:
         self._ma_full = np.zeros((m.nv, m.nv))
         self._mfull = np.zeros((m.nv, m.nv))
         self._bias = np.zeros(m.nv)
-        passive.register(m, self._passive)
+        self._callback_error: BaseException | None = None
+        passive.register(m, self._on_passive)
         self._finalizer = weakref.finalize(self, passive.unregister, m._address)
         self.reset()
 
@@ -164,9 +165,25 @@ class RemusPlant:
         mujoco.mju_quat2Mat(rot, d.qpos[a + 3:a + 7])
         d.qvel[v:v + 3] = rot.reshape(3, 3) @ v_body
         d.qvel[v + 3:v + 6] = omega_body
-        mujoco.mj_forward(self.model, self.data)
+        self.forward()
 
     # -- physics --------------------------------------------------------------------------
+    def _on_passive(self, data_address: int) -> None:
+        """Entry from the C callback: never raise into MuJoCo; keep the first error for step()."""
+        if self._callback_error is not None:
+            return
+        try:
+            if data_address != self.data._address:
+                raise RuntimeError("RemusPlant's model was stepped with an MjData that is not plant.data")
+            self._passive(self.model, self.data)
+        except BaseException as e:  # noqa: BLE001 - re-raised in _raise_callback_error
+            self._callback_error = e
+
+    def _raise_callback_error(self) -> None:
+        err, self._callback_error = self._callback_error, None
+        if err is not None:
+            raise err
+
     def _passive(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
         v0 = self._dof0
         rot = d.xmat[self._body].reshape(3, 3)
@@ -208,12 +225,15 @@ class RemusPlant:
     def step(self, fin_cmd_rad: float, n_steps: int = 1) -> VehicleState:
         """Advance ``n_steps`` physics steps with the stern plane commanded to ``fin_cmd_rad``."""
         m, d, dt = self.model, self.data, self.model.opt.timestep
+        bad = d.warning[mujoco.mjtWarning.mjWARN_BADQACC]
         for _ in range(n_steps):
-            t0, qpos0, qvel0 = d.time, d.qpos.copy(), d.qvel.copy()
+            t0, qpos0, qvel0, nbad = d.time, d.qpos.copy(), d.qvel.copy(), bad.number
             self.fin.update(fin_cmd_rad, dt)
             mujoco.mj_step(m, d)
-            if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
-                raise PlantDiverged(f"non-finite state at t = {d.time:.3f} s; last finite state at "
+            self._raise_callback_error()
+            # MuJoCo resets the data itself when qacc goes bad, so check its warning counter too
+            if bad.number != nbad or not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
+                raise PlantDiverged(f"non-finite state at t = {t0 + dt:.3f} s; last finite state at "
                                     f"t = {t0:.3f} s: qpos = {qpos0.round(4)}, qvel = {qvel0.round(4)}")
         self._update_fin_visual()
         return self.state()
@@ -229,9 +249,14 @@ class RemusPlant:
                             float(vb[0]), float(vb[1]), float(vb[2]), float(p), float(q), float(r),
                             self.fin.command_rad, self.fin.angle_rad)
 
+    def forward(self) -> None:
+        """mj_forward with this plant's hydrodynamics; re-raises an error from the callback."""
+        mujoco.mj_forward(self.model, self.data)
+        self._raise_callback_error()
+
     def body_acceleration(self) -> np.ndarray:
         """Body-frame time derivative of [u v w p q r] at the current state (runs mj_forward)."""
-        mujoco.mj_forward(self.model, self.data)
+        self.forward()
         d, v = self.data, self._dof0
         rot = d.xmat[self._body].reshape(3, 3)
         omega = d.qvel[v + 3:v + 6]
