@@ -26,6 +26,7 @@ class LinearModel:
     U: float
     source: str
     coefficients: CoefficientSet | None = None
+    E: np.ndarray | None = None  # (4, 2): response of x_dot to a heave force Z (N) and pitch moment M (N*m)
 
     @property
     def C(self) -> np.ndarray:
@@ -69,6 +70,14 @@ def eq4(d: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
     return np.linalg.solve(mass, f), np.linalg.solve(mass, g)
 
 
+def _eq4_forcing(d: dict[str, float]) -> np.ndarray:
+    m, xg = d["m"], d["x_g"]
+    mass = np.array([[m - d["Z_wdot"], -(m * xg + d["Z_qdot"])], [-(m * xg + d["M_wdot"]), d["I_yy"] - d["M_qdot"]]])
+    e = np.zeros((4, 2))
+    e[:2] = np.linalg.inv(mass)
+    return e
+
+
 def from_coefficients(spec: "str | CoefficientSet" = "prestero-appb", *, surge_coupling: bool = True,
                       scale: dict[str, float] | None = None) -> LinearModel:
     """Eq. (4) from a coefficient set (name or set, optional ``{group: factor}`` scaling).
@@ -83,7 +92,7 @@ def from_coefficients(spec: "str | CoefficientSet" = "prestero-appb", *, surge_c
     d = depth_plane_derivatives(cs)
     if cs.kind == "linear" or not surge_coupling:
         a, b = eq4(d)
-        return LinearModel(a, b, d["U"], f"eq4({cs.name})", cs)
+        return LinearModel(a, b, d["U"], f"eq4({cs.name})", cs, _eq4_forcing(d))
     return _with_surge(cs, d)
 
 
@@ -103,7 +112,8 @@ def _with_surge(cs: CoefficientSet, d: dict[str, float]) -> LinearModel:
     f[4, 2] = 1.0
     g = np.array([0.0, d["Z_ds"], d["M_ds"], 0.0, 0.0])
     a5, b5 = np.linalg.solve(mass, f), np.linalg.solve(mass, g)
-    return LinearModel(a5[1:, 1:], b5[1:, None], u, f"linearised({cs.name})", cs)
+    e = np.linalg.inv(mass)[1:, 1:3]
+    return LinearModel(a5[1:, 1:], b5[1:, None], u, f"linearised({cs.name})", cs, e)
 
 
 def numerical(plant, *, u_mps: float | None = None, eps: float = 1e-6) -> LinearModel:
@@ -135,3 +145,8 @@ def numerical(plant, *, u_mps: float | None = None, eps: float = 1e-6) -> Linear
     b = ((deriv(x0, eps) - deriv(x0, -eps)) / (2 * eps))[:, None]
     plant.fin.angle_rad = saved
     return LinearModel(a, b, u, f"numerical({plant.coefficients.name})", plant.coefficients)
+
+
+def fin_moment_per_rad(model: LinearModel) -> float:
+    """Pitch moment (N*m) per radian of stern plane: M_ds of the model's coefficient set at U."""
+    return depth_plane_derivatives(model.coefficients)["M_ds"]

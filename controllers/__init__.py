@@ -1,0 +1,33 @@
+"""Depth controllers for auv-sim. Each is one module against :class:`controllers.base.Controller`."""
+
+from __future__ import annotations
+
+from typing import Any, Mapping
+
+from auv_sim.linear import LinearModel
+
+from .base import Controller, SettingsError
+
+
+def _registry() -> dict[str, type[Controller]]:
+    from .lqr import LQR
+    from .mrac import MRAC
+    from .nn_mrac import NNMRAC
+    from .pid import CascadePID
+
+    return {c.name: c for c in (MRAC, NNMRAC, CascadePID, LQR)}
+
+
+def available_controllers() -> list[str]:
+    return sorted(_registry())
+
+
+def make_controller(name: str, model: LinearModel, settings: Mapping[str, Any] | None = None) -> Controller:
+    """Design controller ``name`` on ``model`` with ``settings`` (see each module's Settings)."""
+    reg = _registry()
+    if name not in reg:
+        raise SettingsError(f"unknown controller {name!r}; known: {', '.join(sorted(reg))}")
+    return reg[name](model, settings)
+
+
+__all__ = ["Controller", "SettingsError", "available_controllers", "make_controller"]

@@ -1,0 +1,66 @@
+"""Closed-loop metrics of a depth step, computed from a run's time history (SI units)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class RunMetrics:
+    rise_time_s: float          # 10-90 % of the step
+    overshoot_pct: float        # beyond the final command, % of the step
+    settling_time_s: float      # last entry into the 2 % band (inf if never settled), from the step
+    steady_state_error_m: float  # mean |command - depth| over the last 10 % of the run
+    iae_m_s: float              # integral |command - depth| dt
+    ise_m2_s: float             # integral (command - depth)^2 dt
+    rms_ref_error_m: float      # RMS (depth - reference-model depth)
+    max_ref_error_m: float
+    peak_fin_deg: float
+    rms_fin_deg: float
+    saturation_time_s: float    # time with the fin at its limit
+    peak_pitch_deg: float
+
+    def as_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+LABELS = {
+    "rise_time_s": "rise (s)", "overshoot_pct": "overshoot (%)", "settling_time_s": "settle 2% (s)",
+    "steady_state_error_m": "ss error (m)", "iae_m_s": "IAE (m s)", "ise_m2_s": "ISE (m2 s)",
+    "rms_ref_error_m": "RMS vs ref (m)", "max_ref_error_m": "max vs ref (m)", "peak_fin_deg": "peak fin (deg)",
+    "rms_fin_deg": "RMS fin (deg)", "saturation_time_s": "saturated (s)", "peak_pitch_deg": "peak pitch (deg)",
+}
+
+
+def compute(t, depth, command, reference, fin, fin_limit_rad, pitch, *, step_time_s=0.0, step_m=None,
+            band=0.02) -> RunMetrics:
+    """Metrics over t >= step_time_s of depth (relative to the datum) against a step of ``step_m``."""
+    t, depth, command, reference, fin, pitch = map(np.asarray, (t, depth, command, reference, fin, pitch))
+    w = t >= step_time_s - 1e-9
+    t, depth, command, reference, fin, pitch = (a[w] for a in (t, depth, command, reference, fin, pitch))
+    tt = t - t[0]
+    y0 = depth[0]
+    step = float(command[-1] - y0) if step_m is None else step_m
+    if step == 0:
+        raise ValueError("metrics need a non-zero step")
+    s = (depth - y0) / step
+    i10 = np.argmax(s >= 0.1) if np.any(s >= 0.1) else None
+    i90 = np.argmax(s >= 0.9) if np.any(s >= 0.9) else None
+    rise = float(tt[i90] - tt[i10]) if i10 is not None and i90 is not None else math.inf
+    final = (command[-1] - y0) / step
+    overshoot = max(0.0, float((s - final).max()) * 100.0)
+    outside = np.nonzero(np.abs(s - final) > band)[0]
+    settle = 0.0 if len(outside) == 0 else (math.inf if outside[-1] == len(s) - 1 else float(tt[outside[-1] + 1]))
+    err = command - depth
+    dt = np.diff(t, prepend=t[0])
+    tail = tt >= 0.9 * tt[-1]
+    sat = np.abs(fin) >= fin_limit_rad * (1 - 1e-6)
+    return RunMetrics(
+        rise, overshoot, settle, float(np.mean(np.abs(err[tail]))), float(np.sum(np.abs(err) * dt)),
+        float(np.sum(err**2 * dt)), float(np.sqrt(np.mean((depth - reference) ** 2))),
+        float(np.max(np.abs(depth - reference))), math.degrees(float(np.max(np.abs(fin)))),
+        math.degrees(float(np.sqrt(np.mean(fin**2)))), float(np.sum(dt[sat])),
+        math.degrees(float(np.max(np.abs(pitch)))))

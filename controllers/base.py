@@ -1,0 +1,122 @@
+"""The controller interface: designed from a linear model and settings, reset, stepped at a fixed rate.
+
+A controller never touches MuJoCo. The closed loop calls :meth:`Controller.step` every 1/rate_hz
+seconds with the measured depth-plane state x = [w (m/s), q (rad/s), z (m), theta (rad)] (depth
+relative to the run's datum), the depth command (m, same datum) and time (s), and holds the returned
+stern-plane command (rad, SNAME: > 0 dives) until the next sample (zero-order hold).
+
+Default rate 50 Hz, chosen by measurement (docs/controllers.md): MRAC compares the sampled plant with a
+continuous reference model, and on the nominal linear plant the sample-and-hold mismatch alone gives
+4.8 cm of depth-tracking error at 20 Hz (where Gamma = 5 adaptation diverges), 1.5 cm at 50 Hz and
+0.35 cm at 100 Hz; with adaptation 50 Hz tracks within 1 cm. The fin lag is 0.1 s.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from abc import ABC, abstractmethod
+from typing import Any, ClassVar, Mapping
+
+import numpy as np
+
+from auv_sim.linear import LinearModel
+
+DEFAULT_RATE_HZ = 50.0
+
+
+class SettingsError(ValueError):
+    """Controller settings are malformed; the message names the controller and the setting."""
+
+
+def parse_settings(cls: type, name: str, raw: Mapping[str, Any] | None):
+    """Build the settings dataclass ``cls`` from a mapping; unknown keys and bad types are errors."""
+    raw = dict(raw or {})
+    known = {f.name: f for f in dataclasses.fields(cls)}
+    unknown = sorted(set(raw) - set(known))
+    if unknown:
+        raise SettingsError(f"{name}: unknown setting(s) {', '.join(unknown)}; known: {', '.join(known)}")
+    try:
+        return cls(**raw)
+    except TypeError as e:
+        raise SettingsError(f"{name}: {e}") from None
+
+
+def check_positive(name: str, **values: float) -> None:
+    for key, v in values.items():
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+            raise SettingsError(f"{name}: setting {key!r} must be positive and finite, got {v!r}")
+
+
+def check_nonnegative(name: str, **values: float) -> None:
+    for key, v in values.items():
+        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+            raise SettingsError(f"{name}: setting {key!r} must be >= 0 and finite, got {v!r}")
+
+
+def as_matrix(name: str, key: str, value, n: int) -> np.ndarray:
+    """A scalar, a length-n diagonal or an n x n matrix as an n x n array."""
+    a = np.asarray(value, dtype=float)
+    if a.ndim == 0:
+        a = a * np.eye(n)
+    elif a.shape == (n,):
+        a = np.diag(a)
+    if a.shape != (n, n) or not np.isfinite(a).all():
+        raise SettingsError(f"{name}: setting {key!r} must be a scalar, {n} diagonal entries or {n}x{n}")
+    return a
+
+
+def require_positive_definite(name: str, key: str, m: np.ndarray, semi: bool = False) -> None:
+    if not np.allclose(m, m.T):
+        raise SettingsError(f"{name}: setting {key!r} must be symmetric")
+    ev = np.linalg.eigvalsh(m)
+    if ev.min() < 0 or (not semi and ev.min() <= 0):
+        kind = "positive semi-definite" if semi else "positive definite"
+        raise SettingsError(f"{name}: setting {key!r} must be {kind} (eigenvalues {ev.round(6)})")
+
+
+class Controller(ABC):
+    """Base class. Subclasses set ``name`` and ``Settings`` and implement ``_step``."""
+
+    name: ClassVar[str]
+    Settings: ClassVar[type]
+
+    def __init__(self, model: LinearModel, settings: Mapping[str, Any] | None = None):
+        self.model = model
+        self.settings = parse_settings(self.Settings, self.name, settings)
+        rate = getattr(self.settings, "rate_hz", DEFAULT_RATE_HZ)
+        check_positive(self.name, rate_hz=rate)
+        self.rate_hz = float(rate)
+        lim = getattr(self.settings, "fin_limit_deg", None)
+        if lim is not None:
+            check_positive(self.name, fin_limit_deg=lim)
+        self.fin_limit_rad = math.radians(lim) if lim is not None else model.fin_limit_rad
+        self.period_s = 1.0 / self.rate_hz
+        self.reset()
+
+    @abstractmethod
+    def reset(self) -> None:
+        """Return to the initial (designed) condition."""
+
+    @abstractmethod
+    def _step(self, t_s: float, x: np.ndarray, depth_cmd_m: float) -> float:
+        """Unsaturated stern-plane command (rad)."""
+
+    def step(self, t_s: float, x: np.ndarray, depth_cmd_m: float) -> float:
+        """Stern-plane command (rad) for measured state ``x`` and ``depth_cmd_m``, within the fin limit."""
+        x = np.asarray(x, dtype=float)
+        if x.shape != (4,) or not np.isfinite(x).all() or not math.isfinite(depth_cmd_m):
+            raise ValueError(f"{self.name}: non-finite or malformed input at t = {t_s:.3f} s: "
+                             f"x = {x}, depth command = {depth_cmd_m}")
+        u = float(self._step(t_s, x, float(depth_cmd_m)))
+        if not math.isfinite(u):
+            raise FloatingPointError(f"{self.name}: non-finite fin command at t = {t_s:.3f} s")
+        return min(max(u, -self.fin_limit_rad), self.fin_limit_rad)
+
+    def telemetry(self) -> dict[str, float]:
+        """Internal signals for recordings (reference depth, gain norms, ...)."""
+        return {}
+
+    def reference_depth(self) -> float | None:
+        """The reference model's depth (m) at the last step, if the controller has one."""
+        return None

@@ -1,0 +1,68 @@
+"""LQR with integrated depth error, from scipy's continuous Riccati solver.
+
+Augmented state [w, q, z - z_c, theta, integral(z - z_c)], u = -K_aug x_aug. Default weights
+Q = diag(0, 0, 0.3, 3, 0.01), R = 30 (from paper-notes.md's Q = diag(0, 0, 0.3, 1), R = 30, which settles in about 5.5 s
+with 11.5 deg of fin on Prestero Table 9.3, plus a pitch weight of 3 against the integrator's overshoot). Anti-windup: conditional integration, and only within |e| < integral_zone_m.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import solve_continuous_are
+
+from .base import Controller, DEFAULT_RATE_HZ, SettingsError, as_matrix, check_positive, require_positive_definite
+
+
+@dataclass
+class LQRSettings:
+    rate_hz: float = DEFAULT_RATE_HZ
+    fin_limit_deg: float | None = None
+    q: list = field(default_factory=lambda: [0.0, 0.0, 0.3, 3.0, 0.01])  # [w, q, z, theta, integral]
+    r: float = 30.0
+    integral: bool = True
+    integral_zone_m: float = 0.5    # integrate only while |depth error| < this (limits step overshoot)
+
+
+class LQR(Controller):
+    name = "lqr"
+    Settings = LQRSettings
+
+    def __init__(self, model, settings=None):
+        super().__init__(model, settings)
+        st = self.settings
+        check_positive(self.name, r=st.r)
+        n = 5 if st.integral else 4
+        qm = as_matrix(self.name, "q", st.q if st.integral else list(st.q)[:4], n)
+        require_positive_definite(self.name, "q", qm, semi=True)
+        a = np.zeros((n, n))
+        a[:4, :4] = model.A
+        b = np.zeros((n, 1))
+        b[:4] = model.B
+        if st.integral:
+            a[4, 2] = 1.0
+        try:
+            p = solve_continuous_are(a, b, qm, np.array([[st.r]]))
+        except (np.linalg.LinAlgError, ValueError) as e:
+            raise SettingsError(f"{self.name}: Riccati equation has no stabilising solution: {e}") from None
+        self.K = (b.T @ p / st.r).ravel()
+        self.closed_loop_poles = np.linalg.eigvals(a - b @ self.K[None, :])
+        self.reset()
+
+    def reset(self) -> None:
+        self.integral = 0.0
+
+    def _step(self, t_s, x, depth_cmd_m):
+        e = x[2] - depth_cmd_m
+        xa = np.array([x[0], x[1], e, x[3], self.integral])[: len(self.K)]
+        u = -float(self.K @ xa)
+        if len(self.K) == 5:
+            saturated = abs(u) >= self.fin_limit_rad
+            # integrate unless the fin is saturated and integrating would push it further
+            if abs(e) < self.settings.integral_zone_m and not (saturated and np.sign(-self.K[4] * e) == np.sign(u)):
+                self.integral += e * self.period_s
+        return u
+
+    def telemetry(self):
+        return {"integral_m_s": self.integral}

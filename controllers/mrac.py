@@ -1,0 +1,229 @@
+"""Hyperstability MRAC (Landau; the paper's eqs. 16-21) in a dimensionally consistent form.
+
+Error e = x - x_m (the paper uses x_e = x_m - x = -e). P solves P A_m + A_m^T P = -Q and the
+hyperstable block's output is the scalar y_e = B^T P e. Control u = K_x x + K_u u_m (+ k_b), with
+K(t) = K(0) + integral adaptation + proportional adaptation:
+    dK_x/dt = -y_e x^T alpha,   dK_u/dt = -beta y_e u_m,   (K_x)_P = -y_e x^T alpha_p, (K_u)_P = -beta_p y_e u_m
+and K(0) = B°(A_m - A) = -K, B° B_m = K_z (the ideal gains). With V = e^T P e + K~ alpha^-1 K~^T +
+K~_u^2 / beta, the integral law gives dV/dt = -e^T Q e on a matched plant.
+
+law = "paper" keeps the paper's printed form: proportional only (eqs. 20-21 with N = 0), gains alpha,
+beta, no integral term.
+
+Actuator hedging (on by default, ``actuator_hedge``): the fin's first-order lag adds relative degree,
+so e no longer obeys the SPR error model and the adaptation drifts (measured: Gamma = 5 diverges
+on the nominal linear plant with a 0.1 s lag). The controller models the lag and moves the reference
+model by the lag's effect (pseudo-control hedging, Johnson & Calise), which restores tracking.
+Robust options (all off unless set): projection bounds, sigma- and
+e-modification, a dead-zone on |y_e|, saturation-aware adaptation ("freeze" stops adaptation
+while the fin saturates; "hedge" is pseudo-control hedging: the reference model is moved by
+B (u_sat - u), so it does not ask for what the fin could not give), and an adaptive bias k_b.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import solve_continuous_lyapunov
+
+from . import reference_model as ref
+from .base import (Controller, DEFAULT_RATE_HZ, SettingsError, as_matrix, check_nonnegative,
+                   check_positive, require_positive_definite)
+
+
+@dataclass
+class ReferenceSettings:
+    """How the reference model is chosen: designed from targets and limits, or the paper's printed one."""
+
+    source: str = "design"          # "design" or "paper-printed"
+    overshoot_pct: float = 2.46     # the paper's specification (Section 4)
+    rise_time_s: float | None = None
+    settling_time_s: float | None = None
+    step_m: float = 2.0
+    fin_fraction: float = 0.8       # design peak fin as a fraction of the fin limit (margin for adaptation)
+    pitch_limit_deg: float = 30.0
+
+    def build(self, model, fin_limit_rad: float, owner: str) -> ref.ReferenceModel:
+        if self.source == "paper-printed":
+            return ref.paper_printed(model, self.step_m)
+        if self.source != "design":
+            raise SettingsError(f"{owner}: reference source {self.source!r} unknown; use 'design' or 'paper-printed'")
+        if not 0 < self.fin_fraction <= 1:
+            raise SettingsError(f"{owner}: reference fin_fraction must be in (0, 1], got {self.fin_fraction}")
+        return ref.design(model, step_m=self.step_m, overshoot_pct=self.overshoot_pct,
+                          rise_time_s=self.rise_time_s, settling_time_s=self.settling_time_s,
+                          fin_limit_rad=self.fin_fraction * fin_limit_rad,
+                          pitch_limit_rad=math.radians(self.pitch_limit_deg))
+
+
+@dataclass
+class MRACSettings:
+    rate_hz: float = DEFAULT_RATE_HZ
+    fin_limit_deg: float | None = None   # default: the design model's coefficient set
+    law: str = "integral"                # "integral" (Landau, consistent) or "paper" (proportional only)
+    alpha: object = 5.0                  # K_x integral gain (scalar, 4 diagonal entries or 4x4)
+    beta: float = 5.0                    # K_u integral gain
+    alpha_p: object = 0.0                # K_x proportional gain
+    beta_p: float = 0.0                  # K_u proportional gain
+    q: object = 1.0                      # Q of the Lyapunov equation
+    projection: float | None = None      # |K - K(0)| <= projection * max(|K(0)|, 0.01), per entry
+    sigma: float = 0.0                   # sigma-modification
+    e_mod: float = 0.0                   # e-modification
+    dead_zone: float = 0.0               # no adaptation while |y_e| <= dead_zone
+    saturation: str = "none"             # "none", "freeze" or "hedge"
+    actuator_hedge: bool = True          # hedge the modelled fin lag (see module docstring)
+    actuator_tau_s: float = 0.1          # that lag (the plant's default, FinConfig)
+    bias_gain: float = 0.0               # adaptive bias k_b (0: off)
+    reference: dict = field(default_factory=dict)
+
+
+def hedge_lag_response(am: np.ndarray, b: np.ndarray, tau_s: float, period_s: float):
+    """(g, d): the reference state moved by int_0^T e^{A_m (T - s)} B e^{-s/tau} ds per unit initial fin
+    error, and the fin error's decay e^{-T/tau} over one sample (g = 0, d = 0 for an instant fin)."""
+    if tau_s <= 0:
+        return np.zeros(4), 0.0
+    big = np.zeros((5, 5))
+    big[:4, :4], big[:4, 4], big[4, 4] = am, b[:, 0], -1.0 / tau_s
+    e = ref.expm(big * period_s)
+    return e[:4, 4], float(e[4, 4])
+
+
+def reference_settings(owner: str, raw) -> ReferenceSettings:
+    """Parse the ``reference`` table of a controller's settings."""
+    if raw is None:
+        return ReferenceSettings()
+    if not isinstance(raw, dict):
+        raise SettingsError(f"{owner}: setting 'reference' must be a table")
+    try:
+        return ReferenceSettings(**raw)
+    except TypeError as e:
+        raise SettingsError(f"{owner}: reference: {e}") from None
+
+
+class MRAC(Controller):
+    name = "mrac"
+    Settings = MRACSettings
+
+    def __init__(self, model, settings=None):
+        self.model = model
+        self._ref_settings = reference_settings(self.name, (settings or {}).get("reference"))
+        super().__init__(model, settings)
+        st = self.settings
+        if st.law not in ("integral", "paper"):
+            raise SettingsError(f"{self.name}: law {st.law!r} unknown; use 'integral' or 'paper'")
+        if st.saturation not in ("none", "freeze", "hedge"):
+            raise SettingsError(f"{self.name}: saturation {st.saturation!r} unknown; use none, freeze or hedge")
+        check_positive(self.name, beta=st.beta) if st.law == "integral" else None
+        check_nonnegative(self.name, beta_p=st.beta_p, sigma=st.sigma, e_mod=st.e_mod,
+                          dead_zone=st.dead_zone, bias_gain=st.bias_gain)
+        if st.projection is not None:
+            check_positive(self.name, projection=st.projection)
+        self.alpha = as_matrix(self.name, "alpha", st.alpha, 4)
+        self.alpha_p = as_matrix(self.name, "alpha_p", st.alpha_p, 4)
+        q = as_matrix(self.name, "q", st.q, 4)
+        require_positive_definite(self.name, "q", q)
+        require_positive_definite(self.name, "alpha", self.alpha, semi=st.law == "paper")
+        require_positive_definite(self.name, "alpha_p", self.alpha_p, semi=True)
+        self.ref = self._ref_settings.build(model, self.fin_limit_rad, self.name)
+        am = self.ref.Am
+        if np.linalg.eigvals(am).real.max() >= 0:
+            raise SettingsError(f"{self.name}: the reference model is not stable")
+        self.P = solve_continuous_lyapunov(am.T, -q)
+        self.Q = q
+        bpinv = np.linalg.pinv(model.B)
+        self.Kx0 = (bpinv @ (am - model.A)).ravel()   # = -K for a designed model
+        self.Ku0 = float((bpinv @ self.ref.Bm)[0, 0])  # = K_z
+        check_nonnegative(self.name, actuator_tau_s=st.actuator_tau_s)
+        self._phi, self._gam = ref.zoh(am, self.ref.Bm, self.period_s)
+        _, self._gam_b = ref.zoh(am, model.B, self.period_s)
+        self._lag = hedge_lag_response(am, model.B, st.actuator_tau_s, self.period_s)
+        self.reset()
+
+    def reset(self) -> None:
+        if not hasattr(self, "Kx0"):
+            return
+        self.x_m = np.zeros(4)
+        self.Kx_i = np.zeros(4)
+        self.Ku_i = 0.0
+        self.kb = 0.0
+        self.y_e = 0.0
+        self._z_m = 0.0
+        self.fin_model = 0.0  # the hedge's model of the actual fin angle (rad)
+        self.saturated = False
+        self._last = (self.Kx0.copy(), self.Ku0)
+
+    # -- the laws, also used by the Lyapunov test -------------------------------------------
+    def output_error(self, x: np.ndarray, x_m: np.ndarray) -> float:
+        """y_e = B^T P (x - x_m), the hyperstable block's scalar output."""
+        return float(self.model.B[:, 0] @ self.P @ (x - x_m))
+
+    def adaptation_rates(self, x: np.ndarray, u_m: float, y_e: float):
+        """(dK_x/dt, dK_u/dt, dk_b/dt) of the integral law, with the robust terms that are switched on."""
+        st = self.settings
+        dkx = -y_e * (self.alpha @ x)
+        dku = -st.beta * y_e * u_m
+        dkb = -st.bias_gain * y_e
+        leak = st.sigma + st.e_mod * abs(y_e)
+        if leak:
+            dkx = dkx - leak * self.Kx_i
+            dku = dku - leak * self.Ku_i
+            dkb = dkb - leak * self.kb
+        return dkx, dku, dkb
+
+    def lyapunov(self, x, x_m, kx, ku, kx_star, ku_star) -> float:
+        """V = e^T P e + (K_x - K_x*) alpha^-1 (K_x - K_x*)^T + (K_u - K_u*)^2 / beta."""
+        e = x - x_m
+        dk = kx - kx_star
+        return float(e @ self.P @ e + dk @ np.linalg.solve(self.alpha, dk)
+                     + (ku - ku_star) ** 2 / self.settings.beta)
+
+    # -- stepping -----------------------------------------------------------------------------
+    def _step(self, t_s, x, depth_cmd_m):
+        st, T = self.settings, self.period_s
+        u_m = depth_cmd_m
+        y_e = self.y_e = self.output_error(x, self.x_m)
+        adapt = abs(y_e) > st.dead_zone and not (st.saturation == "freeze" and self.saturated)
+        if st.law == "integral" and adapt:
+            dkx, dku, dkb = self.adaptation_rates(x, u_m, y_e)
+            self.Kx_i = self.Kx_i + T * dkx
+            self.Ku_i += T * dku
+            self.kb += T * dkb
+            if st.projection is not None:
+                bx = st.projection * np.maximum(np.abs(self.Kx0), 0.01)
+                bu = st.projection * max(abs(self.Ku0), 0.01)
+                self.Kx_i = np.clip(self.Kx_i, -bx, bx)
+                self.Ku_i = min(max(self.Ku_i, -bu), bu)
+                self.kb = min(max(self.kb, -self.fin_limit_rad), self.fin_limit_rad)
+        kx = self.Kx0 + self.Kx_i
+        ku = self.Ku0 + self.Ku_i
+        if adapt:
+            kx = kx - y_e * (self.alpha_p @ x)
+            ku = ku - st.beta_p * y_e * u_m
+            if st.law == "paper":
+                kx = kx - y_e * (self.alpha @ x)
+                ku = ku - st.beta * y_e * u_m
+        self._last = (kx, ku)
+        u = float(kx @ x + ku * u_m + self.kb)
+        u_sat = min(max(u, -self.fin_limit_rad), self.fin_limit_rad)
+        self.saturated = u_sat != u
+        self._z_m = float(self.x_m[2])
+        self.x_m = self._phi @ self.x_m + self._gam[:, 0] * u_m
+        # hedging: move the reference model by what the fin does not deliver. Over the sample the fin
+        # goes delta(t) = u_sat + (delta_0 - u_sat) e^(-t/tau), while the ideal plant would get u.
+        if st.saturation == "hedge":
+            self.x_m += self._gam_b[:, 0] * (u_sat - u)
+        if st.actuator_hedge:
+            lag_gain, lag_decay = self._lag
+            self.x_m += lag_gain * (self.fin_model - u_sat)
+            self.fin_model = u_sat + (self.fin_model - u_sat) * lag_decay
+        return u
+
+    def reference_depth(self) -> float:
+        return self._z_m
+
+    def telemetry(self) -> dict[str, float]:
+        kx, ku = self._last
+        return {"y_e": self.y_e, "gain_change_norm": float(np.linalg.norm(kx - self.Kx0)),
+                "K_u": float(ku), "bias_rad": self.kb}

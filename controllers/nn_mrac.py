@@ -1,0 +1,174 @@
+"""NN-MRAC: the reference-model baseline plus an MLP term, trained offline and adapted online.
+
+u = K_x0 x + K_u0 u_m + u_nn,   u_nn = w^T h(xi),   h = [tanh(W1 xi + b1); 1]
+K_x0 = B°(A_m - A), K_u0 = B° B_m are the ideal MRAC gains of the reference model (the MRAC's K(0)).
+xi is the paper's input vector [y, y_e, u_m] = [z, z_m - z, u_m] (scaled), optionally followed by
+the state [w, q, theta] (``inputs = "paper+state"``). The paper's network outputs the stern-plane
+command alone; that cannot stabilise this open-loop-unstable plant from [z, z_m - z, u_m], so here the
+network is the adaptive part on top of the reference-model gains (docs/controllers.md).
+
+Offline: Levenberg-Marquardt on E = 1/2 sum (z_m - z)^2 over closed-loop runs of the linear plant
+across the uncertainty range (controllers/nn_training.py); weights in controllers/weights/.
+Online (eq. 26): with plant x_dot = A x + B (u + Delta(x)), u_nn = +w^T h and e = x - x_m, the law
+dw/dt = -Gamma h y_e, y_e = B^T P e, makes V = 1/2 e^T P e + 1/2 w~^T Gamma^-1 w~ (eq. 27)
+non-increasing up to the approximation error (tests/test_controllers.py pins the sign).
+mode: "offline" (trained weights, no online law), "online" (output layer from zero, seeded random
+hidden layer, online law), "both" (trained weights, then the online law; default).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.linalg import solve_continuous_lyapunov
+
+from . import reference_model as ref
+from .base import (Controller, DEFAULT_RATE_HZ, SettingsError, as_matrix, check_nonnegative, check_positive,
+                   require_positive_definite)
+from .mrac import reference_settings
+
+WEIGHTS_DIR = Path(__file__).with_name("weights")
+# feature scales: xi = [z / 2 m, (z_m - z) / 0.5 m, u_m / 2 m, w / 0.3 m/s, q / 0.2 rad/s, theta / 0.3 rad]
+FEATURE_SCALES = np.array([2.0, 0.5, 2.0, 0.3, 0.2, 0.3])
+INPUTS = {"paper": 3, "paper+state": 6}
+
+
+def weights_path(model) -> Path:
+    """Default weights file for a design model: one per coefficient set."""
+    name = model.coefficients.name if model.coefficients is not None else "custom"
+    return WEIGHTS_DIR / f"nn_mrac-{name}.pt"
+
+
+def features(x: np.ndarray, z_m: float, u_m: float, n_in: int) -> np.ndarray:
+    w, q, z, th = x
+    xi = np.array([z, z_m - z, u_m, w, q, th])[:n_in]
+    return xi / FEATURE_SCALES[:n_in]
+
+
+@dataclass
+class NNMRACSettings:
+    rate_hz: float = DEFAULT_RATE_HZ
+    fin_limit_deg: float | None = None
+    mode: str = "both"            # "offline", "online" or "both"
+    inputs: str = "paper"         # "paper" ([z, z_m - z, u_m]) or "paper+state"
+    hidden: int = 10              # hidden units (used when no weights file is loaded: mode "online")
+    weights: str | None = None    # path to a .pt file; default controllers/weights/nn_mrac-<set>.pt
+    gamma: float = 2.0            # online adaptation gain Gamma (scalar x identity)
+    q: object = 1.0               # Q of P A_m + A_m^T P = -Q
+    projection: float | None = None  # bound on |w - w(0)| (2-norm) of the output layer
+    saturation: str = "freeze"    # "freeze" (no online adaptation while the fin saturates) or "none"
+    seed: int = 0                 # hidden layer for mode "online"
+    reference: dict = field(default_factory=dict)
+
+
+class NNMRAC(Controller):
+    name = "nn-mrac"
+    Settings = NNMRACSettings
+
+    def __init__(self, model, settings=None):
+        self.model = model
+        self._ref_settings = reference_settings(self.name, (settings or {}).get("reference"))
+        super().__init__(model, settings)
+        st = self.settings
+        if st.mode not in ("offline", "online", "both"):
+            raise SettingsError(f"{self.name}: mode {st.mode!r} unknown; use offline, online or both")
+        if st.inputs not in INPUTS:
+            raise SettingsError(f"{self.name}: inputs {st.inputs!r} unknown; use {', '.join(INPUTS)}")
+        if st.saturation not in ("freeze", "none"):
+            raise SettingsError(f"{self.name}: saturation {st.saturation!r} unknown; use freeze or none")
+        check_positive(self.name, gamma=st.gamma, hidden=st.hidden)
+        if st.projection is not None:
+            check_positive(self.name, projection=st.projection)
+        q = as_matrix(self.name, "q", st.q, 4)
+        require_positive_definite(self.name, "q", q)
+        self.ref = self._ref_settings.build(model, self.fin_limit_rad, self.name)
+        self.P = solve_continuous_lyapunov(self.ref.Am.T, -q)
+        bpinv = np.linalg.pinv(model.B)
+        self.Kx0 = (bpinv @ (self.ref.Am - model.A)).ravel()
+        self.Ku0 = float((bpinv @ self.ref.Bm)[0, 0])
+        self._phi, self._gam = ref.zoh(self.ref.Am, self.ref.Bm, self.period_s)
+        self.n_in = INPUTS[st.inputs]
+        if st.mode == "online":
+            rng = np.random.default_rng(st.seed)
+            self.W1 = rng.normal(0.0, 1.0 / math.sqrt(self.n_in), (st.hidden, self.n_in))
+            self.b1 = rng.normal(0.0, 0.5, st.hidden)
+            self.w0 = np.zeros(st.hidden + 1)
+            self.training = None
+        else:
+            self.W1, self.b1, self.w0, self.training = load_weights(
+                Path(st.weights) if st.weights else weights_path(model), model, st.inputs, self.name)
+        self.online = st.mode in ("online", "both")
+        self.reset()
+
+    def reset(self) -> None:
+        if not hasattr(self, "w0"):
+            return
+        self.x_m = np.zeros(4)
+        self.w = self.w0.copy()
+        self.y_e = 0.0
+        self.u_nn = 0.0
+        self._z_m = 0.0
+        self.saturated = False
+
+    def hidden_output(self, xi: np.ndarray) -> np.ndarray:
+        return np.append(np.tanh(self.W1 @ xi + self.b1), 1.0)
+
+    def weight_rate(self, h: np.ndarray, y_e: float) -> np.ndarray:
+        """Eq. (26) for u_nn = +w^T h and e = x - x_m: dw/dt = -Gamma h y_e."""
+        return -self.settings.gamma * h * y_e
+
+    def lyapunov(self, e: np.ndarray, w_tilde: np.ndarray) -> float:
+        """Eq. (27): V = 1/2 e^T P e + 1/2 w~^T Gamma^-1 w~."""
+        return float(0.5 * e @ self.P @ e + 0.5 * w_tilde @ w_tilde / self.settings.gamma)
+
+    def _step(self, t_s, x, depth_cmd_m):
+        st, T = self.settings, self.period_s
+        u_m = depth_cmd_m
+        e = x - self.x_m
+        self.y_e = y_e = float(self.model.B[:, 0] @ self.P @ e)
+        h = self.hidden_output(features(x, self.x_m[2], u_m, self.n_in))
+        if self.online and not (st.saturation == "freeze" and self.saturated):
+            self.w = self.w + T * self.weight_rate(h, y_e)
+            if st.projection is not None:
+                dw = self.w - self.w0
+                n = np.linalg.norm(dw)
+                if n > st.projection:
+                    self.w = self.w0 + dw * (st.projection / n)
+        self.u_nn = float(self.w @ h)
+        u = float(self.Kx0 @ x + self.Ku0 * u_m) + self.u_nn
+        self.saturated = abs(u) > self.fin_limit_rad
+        self._z_m = float(self.x_m[2])
+        self.x_m = self._phi @ self.x_m + self._gam[:, 0] * u_m
+        return u
+
+    def reference_depth(self) -> float:
+        return self._z_m
+
+    def telemetry(self) -> dict[str, float]:
+        return {"y_e": self.y_e, "u_nn_rad": self.u_nn, "weight_norm": float(np.linalg.norm(self.w)),
+                "weight_change_norm": float(np.linalg.norm(self.w - self.w0))}
+
+
+def load_weights(path: Path, model, inputs: str, owner: str):
+    """(W1, b1, w_out_with_bias, meta) from a weights file, checked against the design model."""
+    import torch
+
+    if not path.exists():
+        raise SettingsError(f"{owner}: weights file {path} not found; train it with "
+                            f"'python scripts/train_nn_mrac.py' (or use mode = \"online\")")
+    blob = torch.load(path, map_location="cpu", weights_only=True)
+    meta = blob["meta"]
+    if meta["inputs"] != inputs:
+        raise SettingsError(f"{owner}: {path} was trained with inputs {meta['inputs']!r}, not {inputs!r}")
+    a = np.asarray(meta["design_A"])
+    if a.shape != model.A.shape or not np.allclose(a, model.A, rtol=1e-9, atol=1e-12):
+        raise SettingsError(f"{owner}: {path} was trained for design model {meta['design_source']!r}, not "
+                            f"{model.source!r}; retrain with 'python scripts/train_nn_mrac.py'")
+    sd = blob["state_dict"]
+    w1 = sd["hidden.weight"].double().numpy()
+    b1 = sd["hidden.bias"].double().numpy()
+    w2 = np.append(sd["out.weight"].double().numpy().ravel(), sd["out.bias"].double().numpy())
+    return w1, b1, w2, meta

@@ -1,0 +1,72 @@
+"""Cascade PID (Prestero 2001, Sec. 9.4 structure): depth -> pitch command -> stern plane.
+
+Outer loop: theta_c = -(kp e + ki integral e), e = z_c - z, limited to +-theta_max (diving needs
+bow-down, theta < 0). Inner loop: delta_s = k_theta (theta - theta_c) + k_q q. Gains are designed
+from the linear model: with w quasi-steady (w_dot = 0), q_dot = a_q q + a_theta theta + b delta_s,
+and the inner loop is placed at (zeta_pitch, omega_pitch); the outer loop crosses at
+omega_depth, kp = omega_depth / U, ki = kp omega_depth / 4. Anti-windup: the integrator stops while
+the pitch command or the fin saturates and the error would drive it further, and outside a
+zone of |e| < integral_zone_m (so a large step does not wind it up).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .base import Controller, DEFAULT_RATE_HZ, check_nonnegative, check_positive
+
+
+@dataclass
+class PIDSettings:
+    rate_hz: float = DEFAULT_RATE_HZ
+    fin_limit_deg: float | None = None
+    omega_pitch: float = 2.0        # rad/s, inner loop natural frequency
+    zeta_pitch: float = 0.8
+    omega_depth: float = 0.45       # rad/s, outer loop
+    theta_max_deg: float = 25.0
+    integral: bool = True
+    integral_zone_m: float = 0.5    # integrate only while |depth error| < this (limits step overshoot)
+
+
+class CascadePID(Controller):
+    name = "pid"
+    Settings = PIDSettings
+
+    def __init__(self, model, settings=None):
+        super().__init__(model, settings)
+        st = self.settings
+        check_positive(self.name, omega_pitch=st.omega_pitch, zeta_pitch=st.zeta_pitch,
+                       omega_depth=st.omega_depth, theta_max_deg=st.theta_max_deg)
+        a, b = model.A, model.B[:, 0]
+        # eliminate w with w_dot = 0: w = -(a01 q + a03 theta + b0 delta) / a00
+        c = -1.0 / a[0, 0]
+        a_q = a[1, 1] + a[1, 0] * c * a[0, 1]
+        a_th = a[1, 3] + a[1, 0] * c * a[0, 3]
+        b_q = b[1] + a[1, 0] * c * b[0]
+        self.k_theta = -(st.omega_pitch**2 + a_th) / b_q
+        self.k_q = -(2 * st.zeta_pitch * st.omega_pitch + a_q) / b_q
+        self.kp = st.omega_depth / model.U
+        self.ki = self.kp * st.omega_depth / 4 if st.integral else 0.0
+        self.theta_max = math.radians(st.theta_max_deg)
+        self.reset()
+
+    def reset(self) -> None:
+        self.integral = 0.0
+        self.theta_cmd = 0.0
+
+    def _step(self, t_s, x, depth_cmd_m):
+        w, q, z, theta = x
+        e = depth_cmd_m - z
+        raw = -(self.kp * e + self.ki * self.integral)
+        theta_c = min(max(raw, -self.theta_max), self.theta_max)
+        u = self.k_theta * (theta - theta_c) + self.k_q * q
+        # conditional integration: hold the integrator while saturated if the error would grow it
+        saturated = theta_c != raw or abs(u) >= self.fin_limit_rad
+        if self.ki and abs(e) < self.settings.integral_zone_m and not (saturated and e * self.integral > 0):
+            self.integral += e * self.period_s
+        self.theta_cmd = theta_c
+        return u
+
+    def telemetry(self):
+        return {"theta_cmd_rad": self.theta_cmd, "integral_m_s": self.integral}

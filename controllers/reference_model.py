@@ -1,0 +1,299 @@
+"""Reference-model design: A_m = A - B K, B_m = B K_z, from step specifications and limits.
+
+A reference model that the MRAC can follow must satisfy Erzberger's conditions (paper eqs. 9-10),
+(I - B B°)(A_m - A) = 0 and (I - B B°) B_m = 0; A_m = A - B K, B_m = B K_z does so by
+construction, and K_z (the depth entry of K) gives unit DC gain from the command u_m (m) to depth.
+K places a complex pair (zeta, omega) and two real poles at -rho1 omega and -rho2 omega, the shape
+(rho1, rho2) taken from POLE_SHAPES as the one that settles fastest within the limits. Zeta is set
+for the overshoot target, omega for the rise or settling target; if that needs more fin or pitch
+than the limits allow, the fastest omega within the limits is returned and the result says so.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import expm
+from scipy.optimize import brentq
+
+from auv_sim.linear import LinearModel
+
+# Candidate (rho1, rho2): real poles at -rho omega. Slow real poles keep the initial fin jump K_z u_m
+# small, which is what binds at realistic fin limits (docs/controllers.md shows the trade).
+POLE_SHAPES = ((0.8, 1.2), (1.0, 1.5), (1.5, 2.0), (2.0, 3.0))
+DEFAULT_SHAPE = POLE_SHAPES[0]
+
+
+class InfeasibleSpecification(ValueError):
+    """The step targets cannot be met within the fin and pitch limits."""
+
+
+@dataclass(frozen=True)
+class StepMetrics:
+    """Step-response figures of depth: 10-90 % rise (s), overshoot (%), 2 % settling (s), final value (m)."""
+
+    rise_time_s: float
+    overshoot_pct: float
+    settling_time_s: float
+    final_value_m: float
+
+
+@dataclass(frozen=True)
+class ReferenceModel:
+    """A reference model with its design record."""
+
+    Am: np.ndarray
+    Bm: np.ndarray  # (4, 1)
+    K: np.ndarray   # (1, 4): A_m = A - B K
+    kz: float       # B_m = B kz
+    name: str
+    step_m: float
+    metrics: StepMetrics
+    peak_fin_rad: float
+    peak_pitch_rad: float
+    erzberger_residuals: tuple[float, float]
+    meets_targets: bool = True
+    message: str = ""
+    poles: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def discretised(self, period_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Exact zero-order-hold (Phi, Gamma) of the reference model at ``period_s``."""
+        return zoh(self.Am, self.Bm, period_s)
+
+
+def zoh(a: np.ndarray, b: np.ndarray, period_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold discretisation of x_dot = a x + b u."""
+    n, m = a.shape[0], b.shape[1]
+    big = np.zeros((n + m, n + m))
+    big[:n, :n], big[:n, n:] = a, b
+    e = expm(big * period_s)
+    return e[:n, :n], e[:n, n:]
+
+
+def erzberger_residuals(model: LinearModel, am: np.ndarray, bm: np.ndarray) -> tuple[float, float]:
+    """||(I - B B°)(A_m - A)|| and ||(I - B B°) B_m||, B° = (B^T B)^-1 B^T (both 0 if followable)."""
+    b = model.B
+    proj = np.eye(4) - b @ np.linalg.pinv(b)
+    return float(np.linalg.norm(proj @ (am - model.A))), float(np.linalg.norm(proj @ bm))
+
+
+def step_states(am: np.ndarray, bm: np.ndarray, step_m: float, t: np.ndarray) -> np.ndarray:
+    """States of x_dot = am x + bm u_m for a step u_m = step_m from rest, at times t (rows).
+
+    Uses the eigen-decomposition, x(t) = V diag((e^{lambda t} - 1) / lambda) V^-1 b u_m
+    (lambda -> 0 gives t); falls back to step-wise ZOH for a defective (non-diagonalisable) am."""
+    lam, vec = np.linalg.eig(am)
+    if np.linalg.cond(vec) > 1e8:
+        phi, gam = zoh(am, bm, t[1] - t[0])
+        x = np.zeros((len(t), am.shape[0]))
+        for i in range(1, len(t)):
+            x[i] = phi @ x[i - 1] + gam[:, 0] * step_m
+        return x
+    c = np.linalg.solve(vec, bm[:, 0] * step_m)
+    lt = np.outer(t, lam)
+    small = np.abs(lam) < 1e-12
+    safe = np.where(small, 1.0, lam)
+    f = np.where(small[None, :], t[:, None], np.expm1(lt) / safe[None, :])
+    return np.real((f * c[None, :]) @ vec.T)
+
+
+def step_response(am: np.ndarray, bm: np.ndarray, k: np.ndarray, kz: float, step_m: float,
+                  t_end_s: float = 40.0, n: int = 2001):
+    """Time, state and the ideal fin command -K x_m + K_z u_m of the reference model's step."""
+    t = np.linspace(0.0, t_end_s, n)
+    x = step_states(am, bm, step_m, t)
+    fin = -(x @ k.ravel()) + kz * step_m
+    return t, x, fin
+
+
+def step_metrics(t: np.ndarray, y: np.ndarray, target: float, band: float = 0.02) -> StepMetrics:
+    """Rise (10-90 %), overshoot, settling (within ``band`` of target) of a step response y(t)."""
+    if target == 0:
+        raise ValueError("step metrics need a non-zero target")
+    s = y / target
+    i10 = np.argmax(s >= 0.1) if np.any(s >= 0.1) else None
+    i90 = np.argmax(s >= 0.9) if np.any(s >= 0.9) else None
+    rise = float(t[i90] - t[i10]) if i10 is not None and i90 is not None else math.inf
+    overshoot = max(0.0, float(s.max() - 1.0) * 100.0)
+    outside = np.nonzero(np.abs(s - 1.0) > band)[0]
+    if len(outside) == 0:
+        settle = 0.0
+    elif outside[-1] == len(t) - 1:
+        settle = math.inf
+    else:
+        settle = float(t[outside[-1] + 1])
+    return StepMetrics(rise, overshoot, settle, float(y[-1]))
+
+
+def _from_gain(model: LinearModel, k: np.ndarray, step_m: float, name: str) -> ReferenceModel:
+    a, b = model.A, model.B
+    kz = float(k[0, 2])
+    am, bm = a - b @ k, b * kz
+    t, x, fin = step_response(am, bm, k, kz, step_m)
+    return ReferenceModel(am, bm, k, kz, name, step_m, step_metrics(t, x[:, 2], step_m),
+                          float(np.abs(fin).max()), float(np.abs(x[:, 3]).max()),
+                          erzberger_residuals(model, am, bm), poles=np.linalg.eigvals(am))
+
+
+def ackermann(a: np.ndarray, b: np.ndarray, poles) -> np.ndarray:
+    """State-feedback gain K (1 x n) placing eig(a - b K) at ``poles`` (Ackermann's formula)."""
+    n = a.shape[0]
+    ctrb = np.hstack([np.linalg.matrix_power(a, i) @ b for i in range(n)])
+    if np.linalg.matrix_rank(ctrb) < n:
+        raise ValueError("the linear model is not controllable from the stern plane")
+    coeffs = np.real(np.poly(poles))
+    phi = sum(c * np.linalg.matrix_power(a, n - i) for i, c in enumerate(coeffs))
+    return np.linalg.solve(ctrb.T, np.eye(n)[:, -1]).reshape(1, n) @ phi
+
+
+def placed(model: LinearModel, zeta: float, omega: float, step_m: float = 2.0,
+           shape: tuple[float, float] = DEFAULT_SHAPE) -> ReferenceModel:
+    """The reference model with poles omega(-zeta +- j sqrt(1 - zeta^2)), -rho1 omega, -rho2 omega."""
+    if not (0 < zeta < 1 and omega > 0):
+        raise ValueError(f"need 0 < zeta < 1 and omega > 0, got zeta={zeta}, omega={omega}")
+    wd = omega * math.sqrt(1 - zeta**2)
+    poles = [complex(-zeta * omega, wd), complex(-zeta * omega, -wd), -shape[0] * omega, -shape[1] * omega]
+    k = ackermann(model.A, model.B, poles)
+    return _from_gain(model, k, step_m,
+                      f"placed(zeta={zeta:.4f}, omega={omega:.4f} rad/s, rho={shape[0]:g},{shape[1]:g})")
+
+
+def _zeta_for_overshoot(model: LinearModel, omega: float, target_pct: float, step_m: float,
+                        shape: tuple[float, float]) -> float:
+    lo, hi = 0.2, 0.999
+
+    def excess(z: float) -> float:
+        return placed(model, z, omega, step_m, shape).metrics.overshoot_pct - target_pct
+
+    if excess(hi) > 0:
+        return hi
+    if excess(lo) < 0:
+        return lo
+    return brentq(excess, lo, hi, xtol=1e-5)
+
+
+def design(model: LinearModel, *, step_m: float = 2.0, overshoot_pct: float = 2.46,
+           rise_time_s: float | None = None, settling_time_s: float | None = None,
+           fin_limit_rad: float | None = None, pitch_limit_rad: float = math.radians(30),
+           strict: bool = False) -> ReferenceModel:
+    """Design a followable reference model for a depth step of ``step_m`` (m).
+
+    Targets: ``overshoot_pct`` and one of ``rise_time_s`` (10-90 %) or ``settling_time_s`` (2 %);
+    with neither, the fastest model within the limits. Limits: the peak ideal fin command
+    |-K x_m + K_z u_m| over the step (default: the model's fin limit) and the peak pitch. When the
+    targets need more than the limits, ``strict`` raises :class:`InfeasibleSpecification`;
+    otherwise the fastest design within the limits is returned with ``meets_targets=False`` and a
+    message (and a warning).
+    """
+    if rise_time_s is not None and settling_time_s is not None:
+        raise ValueError("give rise_time_s or settling_time_s, not both")
+    for label, v in (("step_m", step_m), ("overshoot_pct", overshoot_pct)):
+        if not (math.isfinite(v) and v > 0):
+            raise ValueError(f"{label} must be positive and finite, got {v!r}")
+    fin_lim = model.fin_limit_rad if fin_limit_rad is None else fin_limit_rad
+    key = (model.A.tobytes(), model.B.tobytes(), step_m, overshoot_pct, rise_time_s, settling_time_s,
+           fin_lim, pitch_limit_rad)
+    if key not in _CACHE:
+        _CACHE[key] = _design(model, step_m, overshoot_pct, rise_time_s, settling_time_s, fin_lim,
+                              pitch_limit_rad)
+    rm = _CACHE[key]
+    if not rm.meets_targets:
+        if strict:
+            raise InfeasibleSpecification(rm.message)
+        warnings.warn(rm.message, stacklevel=2)
+    return rm
+
+
+_CACHE: dict = {}
+
+
+def _design(model, step_m, overshoot_pct, rise_time_s, settling_time_s, fin_lim, pitch_limit_rad):
+    shape = DEFAULT_SHAPE
+
+    def at(omega: float) -> ReferenceModel:
+        z = _zeta_for_overshoot(model, omega, overshoot_pct, step_m, shape)
+        return placed(model, z, omega, step_m, shape)
+
+    def usage(rm: ReferenceModel) -> float:
+        """Largest of peak fin and peak pitch as a fraction of its limit (<= 1 is within limits)."""
+        return max(rm.peak_fin_rad / fin_lim, rm.peak_pitch_rad / pitch_limit_rad)
+
+    def within(rm: ReferenceModel) -> bool:
+        return usage(rm) <= 1.0 + 1e-9
+
+    def solve(fn, lo: float, hi: float) -> float:
+        """omega in [lo, hi] where fn changes sign from <= 0 to > 0 (lo if fn(lo) > 0, hi if fn(hi) <= 0)."""
+        if fn(lo) > 0:
+            return lo
+        if fn(hi) <= 0:
+            return hi
+        return brentq(fn, lo, hi, xtol=1e-4)
+
+    w_lo, w_hi = 0.02, 20.0
+    fastest = {}
+    for shape in POLE_SHAPES:
+        if not within(at(w_lo)):
+            continue
+        w = solve(lambda w: usage(at(w)) - 1.0, w_lo, w_hi)
+        fastest[shape] = (at(w).metrics.settling_time_s, w)
+    if not fastest:
+        raise InfeasibleSpecification(f"even omega = {w_lo} rad/s exceeds the limits")
+    shape = min(fastest, key=lambda k: fastest[k][0])
+    w_max = fastest[shape][1]
+    if rise_time_s is None and settling_time_s is None:
+        rm = at(w_max)
+        return _named(rm, "fastest within limits", True, "")
+    if rise_time_s is not None:
+        w_target = solve(lambda w: rise_time_s - at(w).metrics.rise_time_s, w_lo, w_hi)
+        label, want = "rise", rise_time_s
+    else:
+        w_target = solve(lambda w: settling_time_s - at(w).metrics.settling_time_s, w_lo, w_hi)
+        label, want = "settling", settling_time_s
+    target = at(w_target)
+    if within(target):
+        return _named(target, f"{overshoot_pct:g} % overshoot, {label} {want:g} s", True, "")
+    best = at(w_max)
+    msg = (f"infeasible reference model: the target ({overshoot_pct:g} % overshoot, {label} time {want:g} s for a {step_m:g} m step) "
+           f"needs a peak fin of {math.degrees(target.peak_fin_rad):.1f} deg and pitch of "
+           f"{math.degrees(target.peak_pitch_rad):.1f} deg, beyond the limits "
+           f"({math.degrees(fin_lim):.1f} deg fin, {math.degrees(pitch_limit_rad):.1f} deg pitch); "
+           f"the fastest design within them has rise {best.metrics.rise_time_s:.2f} s, "
+           f"settling {best.metrics.settling_time_s:.2f} s, overshoot {best.metrics.overshoot_pct:.2f} %")
+    return _named(best, "fastest within limits (targets infeasible)", False, msg)
+
+
+def _named(rm: ReferenceModel, label: str, ok: bool, msg: str) -> ReferenceModel:
+    from dataclasses import replace
+
+    return replace(rm, name=f"{label}: {rm.name}", meets_targets=ok, message=msg)
+
+
+# The paper's Section 4 reference model as printed (stable, but not followable: see docs/controllers.md).
+PAPER_AM = np.array([[-0.097, -0.0059, 0.16, -0.98], [-0.93, -2.15, -1.13, 0.13],
+                     [0.0, 1.0, 0.0, 0.0], [20.21, -300.36, -1.24, -300.75]])
+PAPER_BM = np.array([[0.001], [2.06], [0.0], [0.9714]])
+
+
+def paper_printed(model: LinearModel, step_m: float = 2.0) -> ReferenceModel:
+    """The paper's printed A_m, B_m (Kadri et al. 2025, Section 4), with Erzberger residuals for ``model``.
+
+    Its K is the least-squares B°(A - A_m); the metrics are those of its depth state (index 2),
+    and of its third state as printed (the paper's 2.37 % / 1.70 s belong to that state).
+    """
+    bpinv = np.linalg.pinv(model.B)
+    k = bpinv @ (model.A - PAPER_AM)
+    kz = float((bpinv @ PAPER_BM)[0, 0])
+    t = np.linspace(0, 40, 4001)
+    x = step_states(PAPER_AM, PAPER_BM, step_m, t)
+    dc = -np.linalg.solve(PAPER_AM, PAPER_BM)[:, 0] * step_m
+    y = x[:, 2]
+    metrics = step_metrics(t, y, dc[2]) if abs(dc[2]) > 1e-9 else StepMetrics(math.inf, math.inf, math.inf, y[-1])
+    fin = -(x @ k.ravel()) + kz * step_m
+    return ReferenceModel(PAPER_AM.copy(), PAPER_BM.copy(), k, kz, "paper-printed", step_m, metrics,
+                          float(np.abs(fin).max()), float(np.abs(x[:, 3]).max()),
+                          erzberger_residuals(model, PAPER_AM, PAPER_BM), meets_targets=False,
+                          message="the paper's printed A_m, B_m violate Erzberger's conditions for this plant",
+                          poles=np.linalg.eigvals(PAPER_AM))
