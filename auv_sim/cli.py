@@ -81,7 +81,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("name", choices=["paper"], help="which study")
     s.add_argument("--out", type=Path, default=Path("runs/study-paper"), help="output folder")
     s.add_argument("--record", action="store_true", help="write one .rrd recording per run")
-    s.add_argument("--plants", default="linear,nonlinear", help="comma list: linear,nonlinear")
+    s.add_argument("--plants", default="linear,nonlinear,nonlinear-buoyant",
+                   help="comma list of linear, nonlinear (neutral ballast), nonlinear-buoyant (B = 308 N)")
     s.add_argument("--controllers", default="mrac,nn-mrac,pid,lqr", help="comma list of controllers")
     s.set_defaults(func=_cmd_study)
 

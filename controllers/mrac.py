@@ -90,6 +90,28 @@ def hedge_lag_response(am: np.ndarray, b: np.ndarray, tau_s: float, period_s: fl
     return e[:4, 4], float(e[4, 4])
 
 
+class ActuatorHedge:
+    """Pseudo-control hedging of the fin's first-order lag (and optionally its saturation).
+
+    Over one sample the fin goes delta(t) = u_sat + (delta_0 - u_sat) e^(-t/tau) while the ideal
+    plant would get u; :meth:`correction` is the resulting change of the reference state."""
+
+    def __init__(self, am: np.ndarray, b: np.ndarray, tau_s: float, period_s: float):
+        _, self._gam_b = ref.zoh(am, b, period_s)
+        self._gain, self._decay = hedge_lag_response(am, b, tau_s, period_s)
+        self.fin_model = 0.0
+
+    def reset(self) -> None:
+        self.fin_model = 0.0
+
+    def correction(self, u: float, u_sat: float, *, saturation: bool, lag: bool) -> np.ndarray:
+        dx = self._gam_b[:, 0] * (u_sat - u) if saturation else np.zeros(4)
+        if lag:
+            dx = dx + self._gain * (self.fin_model - u_sat)
+            self.fin_model = u_sat + (self.fin_model - u_sat) * self._decay
+        return dx
+
+
 def reference_settings(owner: str, raw) -> ReferenceSettings:
     """Parse the ``reference`` table of a controller's settings."""
     if raw is None:
@@ -137,8 +159,7 @@ class MRAC(Controller):
         self.Ku0 = float((bpinv @ self.ref.Bm)[0, 0])  # = K_z
         check_nonnegative(self.name, actuator_tau_s=st.actuator_tau_s)
         self._phi, self._gam = ref.zoh(am, self.ref.Bm, self.period_s)
-        _, self._gam_b = ref.zoh(am, model.B, self.period_s)
-        self._lag = hedge_lag_response(am, model.B, st.actuator_tau_s, self.period_s)
+        self.hedge = ActuatorHedge(am, model.B, st.actuator_tau_s, self.period_s)
         self.reset()
 
     def reset(self) -> None:
@@ -150,7 +171,7 @@ class MRAC(Controller):
         self.kb = 0.0
         self.y_e = 0.0
         self._z_m = 0.0
-        self.fin_model = 0.0  # the hedge's model of the actual fin angle (rad)
+        self.hedge.reset()
         self.saturated = False
         self._last = (self.Kx0.copy(), self.Ku0)
 
@@ -210,14 +231,7 @@ class MRAC(Controller):
         self.saturated = u_sat != u
         self._z_m = float(self.x_m[2])
         self.x_m = self._phi @ self.x_m + self._gam[:, 0] * u_m
-        # hedging: move the reference model by what the fin does not deliver. Over the sample the fin
-        # goes delta(t) = u_sat + (delta_0 - u_sat) e^(-t/tau), while the ideal plant would get u.
-        if st.saturation == "hedge":
-            self.x_m += self._gam_b[:, 0] * (u_sat - u)
-        if st.actuator_hedge:
-            lag_gain, lag_decay = self._lag
-            self.x_m += lag_gain * (self.fin_model - u_sat)
-            self.fin_model = u_sat + (self.fin_model - u_sat) * lag_decay
+        self.x_m += self.hedge.correction(u, u_sat, saturation=st.saturation == "hedge", lag=st.actuator_hedge)
         return u
 
     def reference_depth(self) -> float:

@@ -28,7 +28,7 @@ from scipy.linalg import solve_continuous_lyapunov
 from . import reference_model as ref
 from .base import (Controller, DEFAULT_RATE_HZ, SettingsError, as_matrix, check_nonnegative, check_positive,
                    require_positive_definite)
-from .mrac import reference_settings
+from .mrac import ActuatorHedge, reference_settings
 
 WEIGHTS_DIR = Path(__file__).with_name("weights")
 # feature scales: xi = [z / 2 m, (z_m - z) / 0.5 m, u_m / 2 m, w / 0.3 m/s, q / 0.2 rad/s, theta / 0.3 rad]
@@ -56,10 +56,12 @@ class NNMRACSettings:
     inputs: str = "paper"         # "paper" ([z, z_m - z, u_m]) or "paper+state"
     hidden: int = 10              # hidden units (used when no weights file is loaded: mode "online")
     weights: str | None = None    # path to a .pt file; default controllers/weights/nn_mrac-<set>.pt
-    gamma: float = 2.0            # online adaptation gain Gamma (scalar x identity)
+    gamma: float = 1.0            # online adaptation gain Gamma (scalar x identity)
     q: object = 1.0               # Q of P A_m + A_m^T P = -Q
-    projection: float | None = None  # bound on |w - w(0)| (2-norm) of the output layer
+    projection: float | None = 0.5   # bound on |w - w(0)| (2-norm) of the output layer (None: off)
     saturation: str = "freeze"    # "freeze" (no online adaptation while the fin saturates) or "none"
+    actuator_hedge: bool = True   # hedge the modelled fin lag in the reference model, as in MRAC
+    actuator_tau_s: float = 0.1
     seed: int = 0                 # hidden layer for mode "online"
     reference: dict = field(default_factory=dict)
 
@@ -90,6 +92,8 @@ class NNMRAC(Controller):
         self.Kx0 = (bpinv @ (self.ref.Am - model.A)).ravel()
         self.Ku0 = float((bpinv @ self.ref.Bm)[0, 0])
         self._phi, self._gam = ref.zoh(self.ref.Am, self.ref.Bm, self.period_s)
+        check_nonnegative(self.name, actuator_tau_s=st.actuator_tau_s)
+        self.hedge = ActuatorHedge(self.ref.Am, model.B, st.actuator_tau_s, self.period_s)
         self.n_in = INPUTS[st.inputs]
         if st.mode == "online":
             rng = np.random.default_rng(st.seed)
@@ -111,6 +115,7 @@ class NNMRAC(Controller):
         self.y_e = 0.0
         self.u_nn = 0.0
         self._z_m = 0.0
+        self.hedge.reset()
         self.saturated = False
 
     def hidden_output(self, xi: np.ndarray) -> np.ndarray:
@@ -139,9 +144,11 @@ class NNMRAC(Controller):
                     self.w = self.w0 + dw * (st.projection / n)
         self.u_nn = float(self.w @ h)
         u = float(self.Kx0 @ x + self.Ku0 * u_m) + self.u_nn
-        self.saturated = abs(u) > self.fin_limit_rad
+        u_sat = min(max(u, -self.fin_limit_rad), self.fin_limit_rad)
+        self.saturated = u_sat != u
         self._z_m = float(self.x_m[2])
         self.x_m = self._phi @ self.x_m + self._gam[:, 0] * u_m
+        self.x_m += self.hedge.correction(u, u_sat, saturation=False, lag=st.actuator_hedge)
         return u
 
     def reference_depth(self) -> float:

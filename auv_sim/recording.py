@@ -1,0 +1,88 @@
+"""Rerun recordings of runs: depth, reference, command, pitch, fin, error, adaptive terms and the
+vehicle's pose with its hull mesh, against simulation time. Open with ``rerun FILE.rrd``."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import rerun as rr
+
+from .plant import MODEL_PATH
+
+TIMELINE = "sim_time"
+
+
+def _hull_mesh() -> tuple[np.ndarray, np.ndarray]:
+    """Vertices (m, body FRD) and triangles of the MJCF hull mesh."""
+    m = mujoco.MjModel.from_xml_path(str(MODEL_PATH))
+    mid = m.mesh("hull").id
+    v0, nv = m.mesh_vertadr[mid], m.mesh_vertnum[mid]
+    f0, nf = m.mesh_faceadr[mid], m.mesh_facenum[mid]
+    verts = m.mesh_vert[v0:v0 + nv].astype(np.float32)
+    # MuJoCo recentres a mesh on its own frame: put it back at the geom's pose in the body
+    g = m.geom("hull").id
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, m.geom_quat[g])
+    verts = verts @ rot.reshape(3, 3).T + m.geom_pos[g]
+    return verts, m.mesh_face[f0:f0 + nf]
+
+
+def write_recording(path: Path, result, scenario=None) -> Path:
+    """Write one .rrd with everything in ``result`` (complete or partial) and return its path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    name = scenario.name if scenario is not None else "run"
+    rec = rr.RecordingStream("auv-sim", recording_id=f"{name}-{path.stem}")
+    rec.save(str(path))
+    try:
+        rec.send_recording_name(name)
+        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_DOWN, static=True)  # NED
+        verts, faces = _hull_mesh()
+        rec.log("world/remus/hull", rr.Mesh3D(vertex_positions=verts, triangle_indices=faces,
+                                              albedo_factor=[240, 190, 30, 255]), static=True)
+        meta = dict(result.meta)
+        if not result.complete:
+            meta["note"] = result.note
+        rec.log("run/info", rr.TextDocument("\n".join(f"{k}: {v}" for k, v in meta.items())), static=True)
+        s = result.signals
+        times = rr.TimeColumn(TIMELINE, duration=s["t"])
+        deg = np.degrees
+        scalars = {
+            "depth/actual_m": s["z"], "depth/reference_m": s["depth_ref"], "depth/command_m": s["depth_cmd"],
+            "depth/controller_reference_m": s["ctrl_ref"], "error/tracking_m": s["z"] - s["depth_ref"],
+            "error/command_m": s["depth_cmd"] - s["z"], "pitch/theta_deg": deg(s["theta"]),
+            "fin/commanded_deg": deg(s["fin_cmd"]), "fin/actual_deg": deg(s["fin"]),
+            "fin/controller_deg": deg(s["controller_cmd"]), "speed/u_mps": s["u"], "speed/w_mps": s["w"],
+            "attitude/roll_deg": deg(s["phi"]), "attitude/yaw_deg": deg(s["psi"]),
+        }
+        for key, v in result.telemetry.items():
+            scalars[f"controller/{key}"] = v
+        for ent, v in scalars.items():
+            v = np.asarray(v, dtype=float)
+            ok = np.isfinite(v)
+            if ok.any():
+                rec.send_columns(ent, indexes=[rr.TimeColumn(TIMELINE, duration=s["t"][ok])],
+                                 columns=rr.Scalars.columns(scalars=v[ok]))
+        pos = np.stack([s["x"], s["y"], s["z"] + result.start_depth_m], axis=1)
+        q = result.quat  # [w x y z] -> rerun's [x y z w]
+        rec.send_columns("world/remus", indexes=[times],
+                         columns=rr.Transform3D.columns(translation=pos, quaternion=q[:, [1, 2, 3, 0]]))
+        fin = s["fin"]
+        half = fin / 2
+        fq = np.stack([np.zeros_like(half), np.sin(half), np.zeros_like(half), np.cos(half)], axis=1)
+        for side, y in (("starboard", 1.0), ("port", -1.0)):
+            ent = f"world/remus/stern_plane_{side}"
+            rec.log(ent, rr.Boxes3D(centers=[[0.0, y * 0.0889, 0.0]], half_sizes=[[0.0388, 0.04285, 0.002]],
+                                    colors=[[40, 40, 40]]), static=True)
+            rec.log(ent, rr.Transform3D(translation=[-0.638, 0.0, 0.0]), static=True)
+            rec.send_columns(ent, indexes=[times],
+                             columns=rr.Transform3D.columns(quaternion=fq))
+        path_pts = pos[np.isfinite(pos).all(axis=1)]
+        rec.log("world/track", rr.LineStrips3D([path_pts[:: max(1, len(path_pts) // 2000)]]), static=True)
+    finally:
+        rec.flush()
+        rec.disconnect()
+    return path

@@ -1,0 +1,43 @@
+"""Level-flight trim of a nonlinear coefficient set: the speed, pitch and stern plane that hold depth.
+
+With REMUS's 9 N of net buoyancy (Prestero Table A.1) level flight needs a bow-down pitch and a
+large negative (rise) stern plane: about -3.1 deg and -11 deg of the 13.6 deg available with the
+default set (docs/physics.md).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from scipy.optimize import fsolve
+
+from .coefficients import CoefficientSet
+
+
+@dataclass(frozen=True)
+class Trim:
+    u_mps: float
+    w_mps: float
+    theta_rad: float
+    fin_rad: float
+
+
+def level_trim(cs: CoefficientSet) -> Trim:
+    """Solve X = Z = M = 0 with q = 0 and z_dot = -u sin(theta) + w cos(theta) = 0 (Prestero's equations)."""
+    m, W, B, zg, xg, xb, zb = (cs[k] for k in ("m", "W", "B", "z_g", "x_g", "x_b", "z_b"))
+
+    def res(v):
+        u, th, d = v
+        w = u * math.tan(th)
+        X = -(W - B) * math.sin(th) + cs["X_uu"] * u * abs(u) + cs["X_prop"]
+        Z = (W - B) * math.cos(th) + cs["Z_ww"] * w * abs(w) + cs["Z_uw"] * u * w + cs["Z_uuds"] * u * u * d
+        M = (-(zg * W - zb * B) * math.sin(th) - (xg * W - xb * B) * math.cos(th) + cs["M_ww"] * w * abs(w)
+             + cs["M_uw"] * u * w + cs["M_uuds"] * u * u * d)
+        return [X, Z, M]
+
+    sol, info, ok, msg = fsolve(res, [cs["U"], 0.0, 0.0], full_output=True)
+    if ok != 1:
+        raise RuntimeError(f"no level-flight trim for {cs.name}: {msg}")
+    u, th, d = sol
+    return Trim(float(u), float(u * math.tan(th)), float(th), float(d))

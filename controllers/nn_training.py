@@ -1,0 +1,228 @@
+"""Offline training of the NN-MRAC network by Levenberg-Marquardt (the paper's method), in torch.
+
+The data are closed-loop runs the project generates itself: the linear design model scaled across
+the uncertainty range (hydrodynamic derivatives x0.8, x1.0, x1.3), each with no disturbance or
+the paper's 3.5 deg / 0.4 rad/s stern-plane sinusoid, under a 2 m step ("bias", a constant -9 N
+heave force like REMUS's net buoyancy, is available but off by default: a static network of
+[z, z_m - z, u_m] can only answer it with an offset that then spoils the other runs). The runs are simulated differentiably (the controller's sample
+rate, zero-order-hold plant, first-order fin lag, saturation, the same hedged reference model as
+the controller) and LM minimises E = 1/2 sum (z_m - z)^2 + 1/2 lambda sum u_nn^2 over the network's
+weights, with the Jacobian from forward-mode autodiff (torch.func.jacfwd). Seeded and reproducible.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from auv_sim.linear import LinearModel, from_coefficients
+
+from . import reference_model as ref
+from .mrac import hedge_lag_response
+from .nn_mrac import FEATURE_SCALES, INPUTS, NNMRAC, weights_path
+
+
+class DepthMLP(nn.Module):
+    """One tanh hidden layer, linear output: u_nn (rad) from the scaled features."""
+
+    def __init__(self, n_in: int, hidden: int):
+        super().__init__()
+        self.hidden = nn.Linear(n_in, hidden)
+        self.out = nn.Linear(hidden, 1)
+
+    def forward(self, xi: torch.Tensor) -> torch.Tensor:
+        return self.out(torch.tanh(self.hidden(xi)))
+
+
+@dataclass
+class TrainingConfig:
+    design: str = "prestero-table-9.3"  # coefficient set of the design model
+    inputs: str = "paper"
+    hidden: int = 10
+    scales: tuple = (0.8, 1.0, 1.3)
+    disturbances: tuple = ("none", "sine")
+    horizon_s: float = 10.0
+    step_m: float = 2.0
+    regularisation: float = 0.01
+    iterations: int = 25
+    seed: int = 0
+    controller_settings: dict = field(default_factory=dict)
+
+
+@dataclass
+class Rollouts:
+    """Stacked discrete closed-loop data for the differentiable simulation (float64 tensors)."""
+
+    phi: torch.Tensor       # (S, 5, 5): plant [w q z theta fin] over one sample
+    gam: torch.Tensor       # (S, 5): response to the saturated command
+    force: torch.Tensor     # (S, N, 5): effect of a heave-force disturbance per sample
+    fin_dist: torch.Tensor  # (S, N): disturbance added to the stern-plane command (rad)
+    u_m: float
+
+
+def _scenarios(cfg: TrainingConfig, design: LinearModel, ctrl: NNMRAC):
+    T = ctrl.period_s
+    n = int(round(cfg.horizon_s / T))
+    tau = ctrl.settings.actuator_tau_s
+    t = np.arange(n) * T
+    phis, gams, forces, fins, names = [], [], [], [], []
+    for scale in cfg.scales:
+        pm = from_coefficients(design.coefficients, scale={"hydrodynamic": scale}) if scale != 1.0 else design
+        # plant [w q z theta fin], input [fin command, heave force Z (N)]
+        a5 = np.zeros((5, 5))
+        a5[:4, :4], a5[:4, 4] = pm.A, pm.B[:, 0]
+        b5 = np.zeros((5, 2))
+        b5[:4, 1] = pm.E[:, 0] if pm.E is not None else 0.0
+        if tau > 0:
+            a5[4, 4], b5[4, 0] = -1 / tau, 1 / tau
+            phi, gam = ref.zoh(a5, b5, T)
+        else:  # instant fin: the fin state is the held command
+            phi4, gam4 = ref.zoh(pm.A, np.hstack((pm.B, b5[:4, 1:])), T)
+            phi, gam = np.zeros((5, 5)), np.zeros((5, 2))
+            phi[:4, :4], gam[:4] = phi4, gam4
+            gam[4, 0] = 1.0
+        for kind in cfg.disturbances:
+            force, fin = np.zeros((n, 5)), np.zeros(n)
+            if kind == "sine":  # the paper's 3.5 deg at 0.4 rad/s on the stern plane
+                fin = math.radians(3.5) * np.sin(0.4 * t)
+            elif kind == "bias":  # -9 N heave force: REMUS's net buoyancy (Prestero Table A.1, B - W)
+                force[:] = -9.0 * gam[:, 1]
+            elif kind != "none":
+                raise ValueError(f"unknown training disturbance {kind!r}")
+            phis.append(phi)
+            gams.append(gam[:, 0])
+            forces.append(force)
+            fins.append(fin)
+            names.append(f"x{scale:g}/{kind}")
+    f64 = torch.float64
+    data = Rollouts(*(torch.tensor(np.array(a), dtype=f64) for a in (phis, gams, forces, fins)), cfg.step_m)
+    return data, names, n
+
+
+def make_residual_fn(cfg: TrainingConfig, ctrl: NNMRAC, data: Rollouts, n_steps: int, shapes):
+    """Residuals r(theta) of all runs: (z_m - z) per sample, then sqrt(lambda) u_nn per sample."""
+    f64 = torch.float64
+    kx0 = torch.tensor(ctrl.Kx0, dtype=f64)
+    ku0 = float(ctrl.Ku0)
+    phi_m = torch.tensor(ctrl._phi, dtype=f64)
+    gam_m = torch.tensor(ctrl._gam[:, 0], dtype=f64)
+    lag_g, lag_d = hedge_lag_response(ctrl.ref.Am, ctrl.model.B, ctrl.settings.actuator_tau_s, ctrl.period_s)
+    lag_g = torch.tensor(lag_g, dtype=f64)
+    scales = torch.tensor(FEATURE_SCALES[: ctrl.n_in], dtype=f64)
+    lim = ctrl.fin_limit_rad
+    u_m = data.u_m
+    n_runs = data.phi.shape[0]
+    sqrt_reg = math.sqrt(cfg.regularisation)
+
+    def unflatten(theta):
+        out, i = [], 0
+        for shp in shapes:
+            k = int(np.prod(shp))
+            out.append(theta[i:i + k].reshape(shp))
+            i += k
+        return out
+
+    def residuals(theta: torch.Tensor) -> torch.Tensor:
+        w1, b1, w2, b2 = unflatten(theta)
+        s = torch.zeros(n_runs, 5, dtype=f64)
+        xm = torch.zeros(n_runs, 4, dtype=f64)
+        fin_model = torch.zeros(n_runs, dtype=f64)
+        errs, regs = [], []
+        for k in range(n_steps):
+            x = s[:, :4]
+            z = x[:, 2]
+            feats = torch.stack([z, xm[:, 2] - z, torch.full_like(z, u_m), x[:, 0], x[:, 1], x[:, 3]], dim=1)
+            xi = feats[:, : ctrl.n_in] / scales
+            u_nn = (torch.tanh(xi @ w1.T + b1) @ w2.T).squeeze(-1) + b2
+            u = x @ kx0 + ku0 * u_m + u_nn
+            u_ctrl = torch.clamp(u, -lim, lim)  # the controller's output (and its hedge's fin model)
+            u_fin = torch.clamp(u_ctrl + data.fin_dist[:, k], -lim, lim)
+            errs.append(xm[:, 2] - z)
+            regs.append(sqrt_reg * u_nn)
+            s = torch.einsum("rij,rj->ri", data.phi, s) + data.gam * u_fin[:, None] + data.force[:, k]
+            xm = xm @ phi_m.T + gam_m * u_m + lag_g[None, :] * (fin_model - u_ctrl)[:, None]
+            fin_model = u_ctrl + (fin_model - u_ctrl) * lag_d
+        return torch.cat([torch.stack(errs).reshape(-1), torch.stack(regs).reshape(-1)])
+
+    return residuals
+
+
+def levenberg_marquardt(residuals, theta: torch.Tensor, iterations: int, progress=None):
+    """Minimise 1/2 |r(theta)|^2 by Levenberg-Marquardt with Marquardt's diagonal scaling."""
+    from torch.func import jacfwd
+
+    mu = 1e-2
+    r = residuals(theta)
+    loss = 0.5 * float(r @ r)
+    history = [loss]
+    for _ in range(iterations):
+        jac = jacfwd(residuals)(theta)
+        g = jac.T @ r
+        h = jac.T @ jac
+        damp = torch.diag(torch.diag(h)) + 1e-9 * torch.eye(len(theta), dtype=theta.dtype)
+        improved = False
+        for _ in range(12):
+            step = torch.linalg.solve(h + mu * damp, -g)
+            r_new = residuals(theta + step)
+            new_loss = 0.5 * float(r_new @ r_new)
+            if math.isfinite(new_loss) and new_loss < loss:
+                theta, r, mu = theta + step, r_new, max(mu / 3, 1e-9)
+                improved = True
+                break
+            mu *= 4
+        rel = (loss - new_loss) / loss if improved else 0.0
+        if improved:
+            loss = new_loss
+        history.append(loss)
+        if progress is not None:
+            progress.set_postfix(loss=f"{loss:.4g}", mu=f"{mu:.1e}")
+            progress.update(1)
+        if not improved or rel < 1e-7:
+            break
+    return theta, history
+
+
+def train(cfg: TrainingConfig = TrainingConfig(), out: Path | None = None, show_progress: bool = True):
+    """Train, save the weights and return (path, meta)."""
+    from tqdm import tqdm
+
+    torch.manual_seed(cfg.seed)
+    design = from_coefficients(cfg.design)
+    settings = {**cfg.controller_settings, "mode": "online", "inputs": cfg.inputs, "hidden": cfg.hidden}
+    ctrl = NNMRAC(design, settings)
+    data, names, n = _scenarios(cfg, design, ctrl)
+    net = DepthMLP(INPUTS[cfg.inputs], cfg.hidden).double()
+    with torch.no_grad():
+        net.out.weight.zero_()
+        net.out.bias.zero_()
+    params = [net.hidden.weight, net.hidden.bias, net.out.weight, net.out.bias]
+    shapes = [tuple(p.shape) for p in params]
+    theta0 = torch.cat([p.detach().reshape(-1) for p in params])
+    residuals = make_residual_fn(cfg, ctrl, data, n, [(s[0], s[1]) if len(s) == 2 else s for s in shapes])
+    t0 = time.perf_counter()
+    bar = tqdm(total=cfg.iterations, desc="NN-MRAC LM training", disable=not show_progress)
+    theta, history = levenberg_marquardt(residuals, theta0, cfg.iterations, bar)
+    bar.close()
+    seconds = time.perf_counter() - t0
+    i = 0
+    with torch.no_grad():
+        for p in params:
+            k = p.numel()
+            p.copy_(theta[i:i + k].reshape(p.shape))
+            i += k
+    n_samples = n * len(names)
+    meta = {"inputs": cfg.inputs, "hidden": cfg.hidden, "design_source": design.source,
+            "design_A": design.A.tolist(), "seed": cfg.seed, "runs": names, "samples": n_samples,
+            "loss_initial": history[0], "loss_final": history[-1], "iterations": len(history) - 1,
+            "train_seconds": seconds, "rms_tracking_error_m": math.sqrt(2 * history[-1] / n_samples),
+            "rate_hz": ctrl.rate_hz, "regularisation": cfg.regularisation, "horizon_s": cfg.horizon_s}
+    path = out if out is not None else weights_path(design)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    torch.save({"state_dict": {k: v.float() for k, v in net.state_dict().items()}, "meta": meta}, path)
+    return path, meta
