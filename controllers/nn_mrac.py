@@ -1,6 +1,7 @@
 """NN-MRAC: the reference-model baseline plus an MLP term, trained offline and adapted online.
 
-u = K_x0 x + K_u0 u_m + u_nn,   u_nn = w^T h(xi),   h = [tanh(W1 xi + b1); 1]
+u = K_x0 x + K_u0 u_m + u_nn,   u_nn = w^T h(xi),   h = [tanh(W1 xi + b1) - tanh(b1); 1]
+(centred so that u_nn = 0 at rest on the reference, xi = 0, whatever the trained weights)
 K_x0 = B°(A_m - A), K_u0 = B° B_m are the ideal MRAC gains of the reference model (the MRAC's K(0)).
 xi is the paper's input vector [y, y_e, u_m] = [z, z_m - z, u_m] (scaled), optionally followed by
 the state [w, q, theta] (``inputs = "paper+state"``). The paper's network outputs the stern-plane
@@ -59,7 +60,8 @@ class NNMRACSettings:
     gamma: float = 1.0            # online adaptation gain Gamma (scalar x identity)
     q: object = 1.0               # Q of P A_m + A_m^T P = -Q
     projection: float | None = 0.5   # bound on |w - w(0)| (2-norm) of the output layer (None: off)
-    saturation: str = "freeze"    # "freeze" (no online adaptation while the fin saturates) or "none"
+    saturation: str = "none"      # "none" or "freeze" (no online adaptation while the fin saturates;
+                                  # measured to lock up with trained weights on the nonlinear plant)
     actuator_hedge: bool = True   # hedge the modelled fin lag in the reference model, as in MRAC
     actuator_tau_s: float = 0.1
     seed: int = 0                 # hidden layer for mode "online"
@@ -119,7 +121,7 @@ class NNMRAC(Controller):
         self.saturated = False
 
     def hidden_output(self, xi: np.ndarray) -> np.ndarray:
-        return np.append(np.tanh(self.W1 @ xi + self.b1), 1.0)
+        return np.append(np.tanh(self.W1 @ xi + self.b1) - np.tanh(self.b1), 1.0)
 
     def weight_rate(self, h: np.ndarray, y_e: float) -> np.ndarray:
         """Eq. (26) for u_nn = +w^T h and e = x - x_m: dw/dt = -Gamma h y_e."""
@@ -177,5 +179,5 @@ def load_weights(path: Path, model, inputs: str, owner: str):
     sd = blob["state_dict"]
     w1 = sd["hidden.weight"].double().numpy()
     b1 = sd["hidden.bias"].double().numpy()
-    w2 = np.append(sd["out.weight"].double().numpy().ravel(), sd["out.bias"].double().numpy())
+    w2 = np.append(sd["out.weight"].double().numpy().ravel(), 0.0)  # the output bias is adapted online only
     return w1, b1, w2, meta

@@ -2,7 +2,7 @@
 
 The data are closed-loop runs the project generates itself: the linear design model scaled across
 the uncertainty range (hydrodynamic derivatives x0.8, x1.0, x1.3), each with no disturbance or
-the paper's 3.5 deg / 0.4 rad/s stern-plane sinusoid, under a 2 m step ("bias", a constant -9 N
+the paper's 3.5 deg / 0.4 rad/s stern-plane sinusoid, holding depth for 2 s and then a 2 m step ("bias", a constant -9 N
 heave force like REMUS's net buoyancy, is available but off by default: a static network of
 [z, z_m - z, u_m] can only answer it with an offset that then spoils the other runs). The runs are simulated differentiably (the controller's sample
 rate, zero-order-hold plant, first-order fin lag, saturation, the same hedged reference model as
@@ -29,15 +29,15 @@ from .nn_mrac import FEATURE_SCALES, INPUTS, NNMRAC, weights_path
 
 
 class DepthMLP(nn.Module):
-    """One tanh hidden layer, linear output: u_nn (rad) from the scaled features."""
+    """One tanh hidden layer, linear output without bias, centred: u_nn(0) = 0 (rad)."""
 
     def __init__(self, n_in: int, hidden: int):
         super().__init__()
         self.hidden = nn.Linear(n_in, hidden)
-        self.out = nn.Linear(hidden, 1)
+        self.out = nn.Linear(hidden, 1, bias=False)
 
     def forward(self, xi: torch.Tensor) -> torch.Tensor:
-        return self.out(torch.tanh(self.hidden(xi)))
+        return self.out(torch.tanh(self.hidden(xi)) - torch.tanh(self.hidden.bias))
 
 
 @dataclass
@@ -47,10 +47,11 @@ class TrainingConfig:
     hidden: int = 10
     scales: tuple = (0.8, 1.0, 1.3)
     disturbances: tuple = ("none", "sine")
-    horizon_s: float = 10.0
+    horizon_s: float = 24.0
+    hold_s: float = 2.0      # command 0 first (as in the scenarios, which step at t = 10 s)
     step_m: float = 2.0
     regularisation: float = 0.01
-    iterations: int = 25
+    iterations: int = 20
     seed: int = 0
     controller_settings: dict = field(default_factory=dict)
 
@@ -63,7 +64,7 @@ class Rollouts:
     gam: torch.Tensor       # (S, 5): response to the saturated command
     force: torch.Tensor     # (S, N, 5): effect of a heave-force disturbance per sample
     fin_dist: torch.Tensor  # (S, N): disturbance added to the stern-plane command (rad)
-    u_m: float
+    u_m: torch.Tensor       # (N,): depth command per sample (m)
 
 
 def _scenarios(cfg: TrainingConfig, design: LinearModel, ctrl: NNMRAC):
@@ -101,7 +102,8 @@ def _scenarios(cfg: TrainingConfig, design: LinearModel, ctrl: NNMRAC):
             fins.append(fin)
             names.append(f"x{scale:g}/{kind}")
     f64 = torch.float64
-    data = Rollouts(*(torch.tensor(np.array(a), dtype=f64) for a in (phis, gams, forces, fins)), cfg.step_m)
+    u_m = torch.tensor(np.where(t >= cfg.hold_s - 1e-9, cfg.step_m, 0.0), dtype=f64)
+    data = Rollouts(*(torch.tensor(np.array(a), dtype=f64) for a in (phis, gams, forces, fins)), u_m)
     return data, names, n
 
 
@@ -116,7 +118,6 @@ def make_residual_fn(cfg: TrainingConfig, ctrl: NNMRAC, data: Rollouts, n_steps:
     lag_g = torch.tensor(lag_g, dtype=f64)
     scales = torch.tensor(FEATURE_SCALES[: ctrl.n_in], dtype=f64)
     lim = ctrl.fin_limit_rad
-    u_m = data.u_m
     n_runs = data.phi.shape[0]
     sqrt_reg = math.sqrt(cfg.regularisation)
 
@@ -129,17 +130,18 @@ def make_residual_fn(cfg: TrainingConfig, ctrl: NNMRAC, data: Rollouts, n_steps:
         return out
 
     def residuals(theta: torch.Tensor) -> torch.Tensor:
-        w1, b1, w2, b2 = unflatten(theta)
+        w1, b1, w2 = unflatten(theta)
         s = torch.zeros(n_runs, 5, dtype=f64)
         xm = torch.zeros(n_runs, 4, dtype=f64)
         fin_model = torch.zeros(n_runs, dtype=f64)
         errs, regs = [], []
         for k in range(n_steps):
+            u_m = data.u_m[k]
             x = s[:, :4]
             z = x[:, 2]
-            feats = torch.stack([z, xm[:, 2] - z, torch.full_like(z, u_m), x[:, 0], x[:, 1], x[:, 3]], dim=1)
+            feats = torch.stack([z, xm[:, 2] - z, torch.zeros_like(z) + u_m, x[:, 0], x[:, 1], x[:, 3]], dim=1)
             xi = feats[:, : ctrl.n_in] / scales
-            u_nn = (torch.tanh(xi @ w1.T + b1) @ w2.T).squeeze(-1) + b2
+            u_nn = ((torch.tanh(xi @ w1.T + b1) - torch.tanh(b1)) @ w2.T).squeeze(-1)
             u = x @ kx0 + ku0 * u_m + u_nn
             u_ctrl = torch.clamp(u, -lim, lim)  # the controller's output (and its hedge's fin model)
             u_fin = torch.clamp(u_ctrl + data.fin_dist[:, k], -lim, lim)
@@ -200,8 +202,7 @@ def train(cfg: TrainingConfig = TrainingConfig(), out: Path | None = None, show_
     net = DepthMLP(INPUTS[cfg.inputs], cfg.hidden).double()
     with torch.no_grad():
         net.out.weight.zero_()
-        net.out.bias.zero_()
-    params = [net.hidden.weight, net.hidden.bias, net.out.weight, net.out.bias]
+    params = [net.hidden.weight, net.hidden.bias, net.out.weight]
     shapes = [tuple(p.shape) for p in params]
     theta0 = torch.cat([p.detach().reshape(-1) for p in params])
     residuals = make_residual_fn(cfg, ctrl, data, n, [(s[0], s[1]) if len(s) == 2 else s for s in shapes])

@@ -1,0 +1,79 @@
+"""CI settling tests on the nonlinear MuJoCo plant (neutral ballast, see docs/results.md).
+
+Bounds are derived from each controller's design, not tuned to pass: the same controller and
+scenario on its linear design model gives the design figures (for MRAC and NN-MRAC these are the
+reference model's), and the nonlinear plant, which adds surge dynamics, quadratic drag and
+roll/yaw coupling, may take up to SETTLE_FACTOR x the design's 2 % settling time plus SETTLE_PAD_S,
+and exceed the design's overshoot by OVERSHOOT_PAD_PCT points. For the sinusoid the band is
+SINE_FACTOR x the linear design's late error plus SINE_PAD_M.
+"""
+
+import numpy as np
+import pytest
+
+from auv_sim import scenario as S
+from auv_sim.experiment import run_scenario
+
+SETTLE_FACTOR, SETTLE_PAD_S, OVERSHOOT_PAD_PCT = 2.0, 2.0, 10.0
+SINE_FACTOR, SINE_PAD_M = 1.5, 0.05
+CONTROLLERS = ["mrac", "nn-mrac", "pid", "lqr"]
+SINE = {"sine_amplitude_deg": 3.5, "sine_frequency_rad_s": 0.4, "sine_where": "fin"}
+
+
+def linear_design_twin(sc):
+    """The scenario on the linear plant of the controller's own design model."""
+    design = sc.plant["design"] if sc.plant["design"] != "auto" else sc.plant["coefficients"]
+    return sc.with_changes(plant={"kind": "linear", "coefficients": design, "design": design,
+                                  "overrides": {}, "scale": {}, "start": "level"})
+
+
+def late_error(exp, after_s):
+    r = exp.result
+    late = r["t"] >= after_s
+    return float(np.max(np.abs(r["depth_cmd"][late] - r["z"][late])))
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_nominal_step_settles_within_design_bound(name):
+    sc = S.load(f"{name}-step")
+    design = run_scenario(linear_design_twin(sc)).metrics
+    exp = run_scenario(sc)
+    assert not exp.error, exp.error
+    m = exp.metrics
+    bound = SETTLE_FACTOR * design.settling_time_s + SETTLE_PAD_S
+    print(f"{name}: settle {m.settling_time_s:.2f} s (design {design.settling_time_s:.2f} s, bound {bound:.2f} s), "
+          f"overshoot {m.overshoot_pct:.2f} % (design {design.overshoot_pct:.2f} %)")
+    assert m.settling_time_s <= bound
+    assert m.overshoot_pct <= design.overshoot_pct + OVERSHOOT_PAD_PCT
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_plus_30_percent_still_settles(name):
+    sc = S.load(f"{name}-step")
+    design = run_scenario(linear_design_twin(sc)).metrics
+    exp = run_scenario(sc.with_changes(plant={"scale": {"hydrodynamic": 1.3}}))
+    assert not exp.error, exp.error
+    print(f"{name} +30 %: settle {exp.metrics.settling_time_s:.2f} s")
+    assert exp.metrics.settling_time_s <= SETTLE_FACTOR * design.settling_time_s + SETTLE_PAD_S
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_sinusoid_stays_within_error_band(name):
+    sc = S.load(f"{name}-step").with_changes(disturbance=SINE)
+    after = sc.command.step_time_s + 15.0
+    band = SINE_FACTOR * late_error(run_scenario(linear_design_twin(sc)), after) + SINE_PAD_M
+    exp = run_scenario(sc)
+    assert not exp.error, exp.error
+    err = late_error(exp, after)
+    print(f"{name} sinusoid: late max error {err:.3f} m, band {band:.3f} m")
+    assert err <= band
+
+
+def test_published_buoyancy_leaves_no_rise_authority():
+    """With Prestero's B = 308 N the trim stern plane is within 10 % of its limit (docs/results.md)."""
+    from auv_sim import coefficients as C
+    from auv_sim.trim import level_trim
+
+    cs = C.load()
+    t = level_trim(cs)
+    assert abs(t.fin_rad) > 0.9 * cs.fin_limit_rad
