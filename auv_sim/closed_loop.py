@@ -79,7 +79,7 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
     if reference is not None:
         phi_r, gam_r = zoh(reference.Am, reference.Bm, dt)
     x_ref = np.zeros(4)
-    fin_m = abs(getattr(plant, "coefficients", None) and _fin_moment(plant) or 0.0)
+    fin_m = _fin_moment(plant) if disturbances.sine_where == "pitch-moment" else 0.0  # N*m per rad
     s = plant.reset(depth_m=start_depth_m, **(initial or {}))
     controller.reset()
     u_ctrl = 0.0

@@ -9,11 +9,12 @@ delta_s > 0 gives a bow-down moment, so the vehicle dives).
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
 from typing import Mapping
+
+from .tomldata import read_named
 
 DATA_DIR = Path(__file__).with_name("coefficients")
 DEFAULT_SET = "prestero-appb"
@@ -155,18 +156,7 @@ def available() -> list[str]:
 
 def load(name_or_path: str | Path = DEFAULT_SET) -> CoefficientSet:
     """Load and validate a set by name (see :func:`available`) or by path to a TOML file."""
-    p = Path(name_or_path)
-    if p.suffix != ".toml":
-        p = DATA_DIR / f"{name_or_path}.toml"
-        if not p.exists():
-            raise CoefficientError(
-                f"unknown coefficient set {str(name_or_path)!r}; known: {', '.join(available())}")
-    try:
-        doc = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise CoefficientError(f"coefficient file not found: {p}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise CoefficientError(f"{p}: malformed TOML: {e}") from None
+    doc, p = read_named(name_or_path, DATA_DIR, "coefficient set", CoefficientError)
     return parse(doc, p)
 
 

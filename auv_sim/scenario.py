@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import copy
 import math
-import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
 from .coefficients import CoefficientError, resolve
 from .signals import DepthCommand, Disturbances
+from .tomldata import read_named
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
 
@@ -59,17 +59,8 @@ def available_scenarios() -> list[str]:
 
 
 def load(name_or_path: str | Path) -> Scenario:
-    p = Path(name_or_path)
-    if p.suffix != ".toml":
-        p = SCENARIO_DIR / f"{name_or_path}.toml"
-        if not p.exists():
-            raise ScenarioError(f"unknown scenario {str(name_or_path)!r}; known: {', '.join(available_scenarios())}")
-    try:
-        doc = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise ScenarioError(f"scenario file not found: {p}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"{p}: malformed TOML: {e}") from None
+    """Load and validate a scenario by name (see :func:`available_scenarios`) or by path."""
+    doc, p = read_named(name_or_path, SCENARIO_DIR, "scenario", ScenarioError)
     return parse(doc, p)
 
 

@@ -106,3 +106,30 @@ def test_command_signals():
     assert [seq(t) for t in (0, 5, 9.9, 10)] == [0.0, 2.0, 2.0, -1.0]
     ramp = DepthCommand(kind="ramp", size_m=2.0, time_s=1.0, rate_m_s=0.5)
     assert ramp(0.5) == 0 and ramp(2.0) == pytest.approx(0.5) and ramp(100) == 2.0
+
+
+def test_pitch_moment_disturbance_acts_like_the_stern_plane():
+    """The 'pitch-moment' entry applies M_ds * d(t): the pitch response has the sign of the fin entry's."""
+    base = S.load("mrac-sine-linear").with_changes(controller={"name": "pid", "settings": {}},
+                                                   command={"size_m": 0.001})
+    runs = {w: run_scenario(base.with_changes(disturbance={"sine_where": w})).result for w in ("fin", "pitch-moment")}
+    a, b = runs["fin"]["theta"], runs["pitch-moment"]["theta"]
+    assert np.corrcoef(a, b)[0, 1] > 0.8
+
+
+def test_interrupted_run_still_leaves_a_valid_recording(tmp_path, monkeypatch):
+    from auv_sim.closed_loop import RunInterrupted
+    from auv_sim.linear_plant import LinearPlant
+
+    step = LinearPlant.step
+
+    def impatient(self, *a, **k):
+        if self.t > 2.0:
+            raise KeyboardInterrupt
+        return step(self, *a, **k)
+
+    monkeypatch.setattr(LinearPlant, "step", impatient)
+    with pytest.raises(RunInterrupted) as e:
+        run_scenario(S.load("mrac-sine-linear"), record_path=tmp_path / "cut.rrd")
+    assert 200 < len(e.value.partial["t"]) < 300
+    _verify(tmp_path / "cut.rrd")
