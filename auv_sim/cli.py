@@ -83,7 +83,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--record", action="store_true", help="write one .rrd recording per run")
     s.add_argument("--plants", default="linear,nonlinear,nonlinear-buoyant",
                    help="comma list of linear, nonlinear (neutral ballast), nonlinear-buoyant (B = 308 N)")
-    s.add_argument("--controllers", default="mrac,nn-mrac,pid,lqr", help="comma list of controllers")
+    s.add_argument("--controllers", default="mrac,nn-mrac,nn-mrac-offline,pid,lqr",
+                   help="comma list; each X runs with the settings of scenario X-step")
     s.set_defaults(func=_cmd_study)
 
     ls = sub.add_parser("list", help="list scenarios, coefficient sets and controllers")

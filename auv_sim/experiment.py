@@ -51,7 +51,7 @@ def build_plant(sc: Scenario):
     initial = {}
     if sc.plant["start"] == "trim":
         t = level_trim(cs)
-        initial = {"u_mps": t.u_mps, "w_mps": t.w_mps, "theta_rad": t.theta_rad,
+        initial = {"u_mps": t.u_mps, "w_mps": t.w_mps, "theta_rad": t.theta_rad, "phi_rad": t.phi_rad,
                    "fin_rad": max(-lim, min(lim, t.fin_rad))}
     return plant, initial
 

@@ -42,7 +42,7 @@ class LinearPlant:
         return self._t
 
     def reset(self, *, u_mps=None, w_mps=0.0, q_rad_s=0.0, x_m=0.0, depth_m=0.0, theta_rad=0.0,
-              fin_rad=0.0) -> VehicleState:
+              fin_rad=0.0, phi_rad=0.0) -> VehicleState:
         self._t, self._xpos = 0.0, x_m
         self.x = np.array([w_mps, q_rad_s, depth_m, theta_rad], dtype=float)
         self.fin.reset(fin_rad)

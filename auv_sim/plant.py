@@ -145,11 +145,11 @@ class RemusPlant:
 
     def reset(self, *, u_mps: float | None = None, w_mps: float = 0.0, q_rad_s: float = 0.0,
               x_m: float = 0.0, depth_m: float = 0.0, theta_rad: float = 0.0,
-              fin_rad: float = 0.0) -> VehicleState:
-        """Start in the vertical plane at the given state (u defaults to the set's nominal speed)."""
+              fin_rad: float = 0.0, phi_rad: float = 0.0) -> VehicleState:
+        """Start heading north at the given state (u defaults to the set's nominal speed)."""
         u = self.coefficients["U"] if u_mps is None else u_mps
         mujoco.mj_resetData(self.model, self.data)
-        self.set_state(np.array([x_m, 0.0, depth_m]), euler_to_quat(0.0, theta_rad, 0.0),
+        self.set_state(np.array([x_m, 0.0, depth_m]), euler_to_quat(phi_rad, theta_rad, 0.0),
                        np.array([u, 0.0, w_mps]), np.array([0.0, q_rad_s, 0.0]))
         self.fin.reset(fin_rad)
         self._update_fin_visual()

@@ -38,14 +38,14 @@ def study_runs(controllers, plants):
             if plant == "nonlinear-buoyant" and case != "nominal":
                 continue
             for ctrl in controllers:
-                sc = load(f"{ctrl}-step")
+                sc = load(f"{ctrl}-step")  # the controller's settings are those of its step scenario
                 plant_changes = {**PLANTS[plant], **changes.get("plant", {})}
                 sc = sc.with_changes(scenario={"name": f"{plant}-{case}-{ctrl}"}, plant=plant_changes,
                                      disturbance=changes.get("disturbance", {}))
                 yield plant, case, ctrl, sc
 
 
-def run_study(out: Path, controllers=("mrac", "nn-mrac", "pid", "lqr"),
+def run_study(out: Path, controllers=("mrac", "nn-mrac", "nn-mrac-offline", "pid", "lqr"),
               plants=("linear", "nonlinear", "nonlinear-buoyant"), record: bool = False):
     from tqdm import tqdm
 

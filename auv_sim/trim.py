@@ -21,10 +21,12 @@ class Trim:
     w_mps: float
     theta_rad: float
     fin_rad: float
+    phi_rad: float = 0.0  # steady roll against the propeller torque K_prop
 
 
 def level_trim(cs: CoefficientSet) -> Trim:
-    """Solve X = Z = M = 0 with q = 0 and z_dot = -u sin(theta) + w cos(theta) = 0 (Prestero's equations)."""
+    """Solve X = Z = M = 0 with q = 0 and z_dot = -u sin(theta) + w cos(theta) = 0 (Prestero's
+    vertical-plane equations), then the roll that balances K_prop (small-coupling approximation)."""
     m, W, B, zg, xg, xb, zb = (cs[k] for k in ("m", "W", "B", "z_g", "x_g", "x_b", "z_b"))
 
     def res(v):
@@ -40,4 +42,7 @@ def level_trim(cs: CoefficientSet) -> Trim:
     if ok != 1:
         raise RuntimeError(f"no level-flight trim for {cs.name}: {msg}")
     u, th, d = sol
-    return Trim(float(u), float(u * math.tan(th)), float(th), float(d))
+    # roll: K_prop balanced by the CG-below-CB righting moment, -(z_g W - z_b B) cos(theta) sin(phi)
+    righting = (zg * W - zb * B) * math.cos(th)
+    phi = math.asin(max(-1.0, min(1.0, cs["K_prop"] / righting))) if righting else 0.0
+    return Trim(float(u), float(u * math.tan(th)), float(th), float(d), float(phi))

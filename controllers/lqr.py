@@ -1,7 +1,7 @@
 """LQR with integrated depth error, from scipy's continuous Riccati solver.
 
 Augmented state [w, q, z - z_c, theta, integral(z - z_c)], u = -K_aug x_aug. Default weights
-Q = diag(0, 0, 0.3, 3, 0.01), R = 30 (from paper-notes.md's Q = diag(0, 0, 0.3, 1), R = 30, which settles in about 5.5 s
+Q = diag(0, 0, 0.3, 3, 0.003), R = 30 (from paper-notes.md's Q = diag(0, 0, 0.3, 1), R = 30, which settles in about 5.5 s
 with 11.5 deg of fin on Prestero Table 9.3, plus a pitch weight of 3 against the integrator's overshoot). Anti-windup: conditional integration, and only within |e| < integral_zone_m.
 """
 
@@ -19,7 +19,7 @@ from .base import Controller, DEFAULT_RATE_HZ, SettingsError, as_matrix, check_p
 class LQRSettings:
     rate_hz: float = DEFAULT_RATE_HZ
     fin_limit_deg: float | None = None
-    q: list = field(default_factory=lambda: [0.0, 0.0, 0.3, 3.0, 0.01])  # [w, q, z, theta, integral]
+    q: list = field(default_factory=lambda: [0.0, 0.0, 0.3, 3.0, 0.003])  # [w, q, z, theta, integral]
     r: float = 30.0
     integral: bool = True
     integral_zone_m: float = 0.5    # integrate only while |depth error| < this (limits step overshoot)

@@ -22,8 +22,8 @@ class PIDSettings:
     rate_hz: float = DEFAULT_RATE_HZ
     fin_limit_deg: float | None = None
     omega_pitch: float = 2.0        # rad/s, inner loop natural frequency
-    zeta_pitch: float = 0.8
-    omega_depth: float = 0.45       # rad/s, outer loop
+    zeta_pitch: float = 0.9
+    omega_depth: float = 0.4        # rad/s, outer loop
     theta_max_deg: float = 25.0
     integral: bool = True
     integral_zone_m: float = 0.5    # integrate only while |depth error| < this (limits step overshoot)
