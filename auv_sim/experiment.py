@@ -60,15 +60,14 @@ def run_scenario(sc: Scenario, *, record_path: Path | None = None, progress: boo
     """Run a scenario; a divergence or interruption still writes the recording of what happened and
     is reported in ``Experiment.error`` (an interruption is re-raised after recording)."""
     from controllers import make_controller
-    from controllers.mrac import ReferenceSettings
+    from controllers.reference_model import reference_settings
 
     model = design_model(sc)
     settings = dict(sc.controller["settings"])
     if sc.plant["fin_limit_deg"] and "fin_limit_deg" not in settings:
         settings["fin_limit_deg"] = sc.plant["fin_limit_deg"]
     ctrl = make_controller(sc.controller["name"], model, settings)
-    ref_settings = ReferenceSettings(**(settings.get("reference") or {}))
-    reference = ref_settings.build(model, ctrl.fin_limit_rad, sc.controller["name"])
+    reference = reference_settings(ctrl.name, settings.get("reference")).build(model, ctrl.fin_limit_rad, ctrl.name)
     plant, initial = build_plant(sc)
     bar = None
     if progress:
@@ -117,13 +116,13 @@ def format_metrics_table(rows: list[tuple[str, metrics.RunMetrics | None, str]])
             lines.append(f"| {label} | " + " | ".join(["—"] * (len(keys) - 1)) + f" | {err} |")
             continue
         d = m.as_dict()
-        lines.append(f"| {label} | " + " | ".join(_fmt(d[k]) for k in keys) + " |")
+        lines.append(f"| {label} | " + " | ".join(_fmt(d[k], k) for k in keys) + " |")
     return "\n".join(lines)
 
 
-def _fmt(v: float) -> str:
+def _fmt(v: float, key: str = "") -> str:
     if math.isinf(v):
-        return "not settled" if v > 0 else "-inf"
+        return {"settling_time_s": "not settled", "rise_time_s": "never"}.get(key, "inf")
     return f"{v:.3g}" if abs(v) < 1000 else f"{v:.0f}"
 
 

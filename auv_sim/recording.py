@@ -3,7 +3,6 @@ vehicle's pose with its hull mesh, against simulation time. Open with ``rerun FI
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import mujoco

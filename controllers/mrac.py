@@ -22,40 +22,16 @@ B (u_sat - u), so it does not ask for what the fin could not give), and an adapt
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.linalg import solve_continuous_lyapunov
 
 from . import reference_model as ref
+from .hedging import ActuatorHedge
+from .reference_model import reference_settings
 from .base import (Controller, DEFAULT_RATE_HZ, SettingsError, as_matrix, check_nonnegative,
                    check_positive, require_positive_definite)
-
-
-@dataclass
-class ReferenceSettings:
-    """How the reference model is chosen: designed from targets and limits, or the paper's printed one."""
-
-    source: str = "design"          # "design" or "paper-printed"
-    overshoot_pct: float = 2.46     # the paper's specification (Section 4)
-    rise_time_s: float | None = None
-    settling_time_s: float | None = None
-    step_m: float = 2.0
-    fin_fraction: float = 0.8       # design peak fin as a fraction of the fin limit (margin for adaptation)
-    pitch_limit_deg: float = 30.0
-
-    def build(self, model, fin_limit_rad: float, owner: str) -> ref.ReferenceModel:
-        if self.source == "paper-printed":
-            return ref.paper_printed(model, self.step_m)
-        if self.source != "design":
-            raise SettingsError(f"{owner}: reference source {self.source!r} unknown; use 'design' or 'paper-printed'")
-        if not 0 < self.fin_fraction <= 1:
-            raise SettingsError(f"{owner}: reference fin_fraction must be in (0, 1], got {self.fin_fraction}")
-        return ref.design(model, step_m=self.step_m, overshoot_pct=self.overshoot_pct,
-                          rise_time_s=self.rise_time_s, settling_time_s=self.settling_time_s,
-                          fin_limit_rad=self.fin_fraction * fin_limit_rad,
-                          pitch_limit_rad=math.radians(self.pitch_limit_deg))
 
 
 @dataclass
@@ -79,51 +55,6 @@ class MRACSettings:
     reference: dict = field(default_factory=dict)
 
 
-def hedge_lag_response(am: np.ndarray, b: np.ndarray, tau_s: float, period_s: float):
-    """(g, d): the reference state moved by int_0^T e^{A_m (T - s)} B e^{-s/tau} ds per unit initial fin
-    error, and the fin error's decay e^{-T/tau} over one sample (g = 0, d = 0 for an instant fin)."""
-    if tau_s <= 0:
-        return np.zeros(4), 0.0
-    big = np.zeros((5, 5))
-    big[:4, :4], big[:4, 4], big[4, 4] = am, b[:, 0], -1.0 / tau_s
-    e = ref.expm(big * period_s)
-    return e[:4, 4], float(e[4, 4])
-
-
-class ActuatorHedge:
-    """Pseudo-control hedging of the fin's first-order lag (and optionally its saturation).
-
-    Over one sample the fin goes delta(t) = u_sat + (delta_0 - u_sat) e^(-t/tau) while the ideal
-    plant would get u; :meth:`correction` is the resulting change of the reference state."""
-
-    def __init__(self, am: np.ndarray, b: np.ndarray, tau_s: float, period_s: float):
-        _, self._gam_b = ref.zoh(am, b, period_s)
-        self._gain, self._decay = hedge_lag_response(am, b, tau_s, period_s)
-        self.fin_model = 0.0
-
-    def reset(self) -> None:
-        self.fin_model = 0.0
-
-    def correction(self, u: float, u_sat: float, *, saturation: bool, lag: bool) -> np.ndarray:
-        dx = self._gam_b[:, 0] * (u_sat - u) if saturation else np.zeros(4)
-        if lag:
-            dx = dx + self._gain * (self.fin_model - u_sat)
-            self.fin_model = u_sat + (self.fin_model - u_sat) * self._decay
-        return dx
-
-
-def reference_settings(owner: str, raw) -> ReferenceSettings:
-    """Parse the ``reference`` table of a controller's settings."""
-    if raw is None:
-        return ReferenceSettings()
-    if not isinstance(raw, dict):
-        raise SettingsError(f"{owner}: setting 'reference' must be a table")
-    try:
-        return ReferenceSettings(**raw)
-    except TypeError as e:
-        raise SettingsError(f"{owner}: reference: {e}") from None
-
-
 class MRAC(Controller):
     name = "mrac"
     Settings = MRACSettings
@@ -137,7 +68,8 @@ class MRAC(Controller):
             raise SettingsError(f"{self.name}: law {st.law!r} unknown; use 'integral' or 'paper'")
         if st.saturation not in ("none", "freeze", "hedge"):
             raise SettingsError(f"{self.name}: saturation {st.saturation!r} unknown; use none, freeze or hedge")
-        check_positive(self.name, beta=st.beta) if st.law == "integral" else None
+        if st.law == "integral":
+            check_positive(self.name, beta=st.beta)
         check_nonnegative(self.name, beta_p=st.beta_p, sigma=st.sigma, e_mod=st.e_mod,
                           dead_zone=st.dead_zone, bias_gain=st.bias_gain)
         if st.projection is not None:

@@ -29,7 +29,8 @@ from scipy.linalg import solve_continuous_lyapunov
 from . import reference_model as ref
 from .base import (Controller, DEFAULT_RATE_HZ, SettingsError, as_matrix, check_nonnegative, check_positive,
                    require_positive_definite)
-from .mrac import ActuatorHedge, reference_settings
+from .hedging import ActuatorHedge
+from .reference_model import reference_settings
 
 WEIGHTS_DIR = Path(__file__).with_name("weights")
 # feature scales: xi = [z / 2 m, (z_m - z) / 0.5 m, u_m / 2 m, w / 0.3 m/s, q / 0.2 rad/s, theta / 0.3 rad]

@@ -24,7 +24,7 @@ from torch import nn
 from auv_sim.linear import LinearModel, from_coefficients
 
 from . import reference_model as ref
-from .mrac import hedge_lag_response
+from .hedging import hedge_lag_response
 from .nn_mrac import FEATURE_SCALES, INPUTS, NNMRAC, weights_path
 
 
@@ -218,10 +218,15 @@ def train(cfg: TrainingConfig = TrainingConfig(), out: Path | None = None, show_
             p.copy_(theta[i:i + k].reshape(p.shape))
             i += k
     n_samples = n * len(names)
+    with torch.no_grad():
+        track0 = residuals(theta0)[:n_samples]
+        track = residuals(theta)[:n_samples]
+    rms = lambda r: float(torch.sqrt(torch.mean(r**2)))  # noqa: E731
     meta = {"inputs": cfg.inputs, "hidden": cfg.hidden, "design_source": design.source,
             "design_A": design.A.tolist(), "seed": cfg.seed, "runs": names, "samples": n_samples,
             "loss_initial": history[0], "loss_final": history[-1], "iterations": len(history) - 1,
-            "train_seconds": seconds, "rms_tracking_error_m": math.sqrt(2 * history[-1] / n_samples),
+            "train_seconds": seconds, "rms_tracking_error_m": rms(track),
+            "rms_tracking_error_untrained_m": rms(track0),
             "rate_hz": ctrl.rate_hz, "regularisation": cfg.regularisation, "horizon_s": cfg.horizon_s}
     path = out if out is not None else weights_path(design)
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .base import Controller, DEFAULT_RATE_HZ, check_nonnegative, check_positive
+from .base import Controller, DEFAULT_RATE_HZ, check_positive
 
 
 @dataclass

@@ -21,6 +21,8 @@ from scipy.optimize import brentq
 
 from auv_sim.linear import LinearModel
 
+from .base import SettingsError
+
 # Candidate (rho1, rho2): real poles at -rho omega. Slow real poles keep the initial fin jump K_z u_m
 # small, which is what binds at realistic fin limits (docs/controllers.md shows the trade).
 POLE_SHAPES = ((0.8, 1.2), (1.0, 1.5), (1.5, 2.0), (2.0, 3.0))
@@ -297,3 +299,40 @@ def paper_printed(model: LinearModel, step_m: float = 2.0) -> ReferenceModel:
                           erzberger_residuals(model, PAPER_AM, PAPER_BM), meets_targets=False,
                           message="the paper's printed A_m, B_m violate Erzberger's conditions for this plant",
                           poles=np.linalg.eigvals(PAPER_AM))
+
+
+@dataclass
+class ReferenceSettings:
+    """How the reference model is chosen: designed from targets and limits, or the paper's printed one."""
+
+    source: str = "design"          # "design" or "paper-printed"
+    overshoot_pct: float = 2.46     # the paper's specification (Section 4)
+    rise_time_s: float | None = None
+    settling_time_s: float | None = None
+    step_m: float = 2.0
+    fin_fraction: float = 0.8       # design peak fin as a fraction of the fin limit (margin for adaptation)
+    pitch_limit_deg: float = 30.0
+
+    def build(self, model, fin_limit_rad: float, owner: str) -> ReferenceModel:
+        if self.source == "paper-printed":
+            return paper_printed(model, self.step_m)
+        if self.source != "design":
+            raise SettingsError(f"{owner}: reference source {self.source!r} unknown; use 'design' or 'paper-printed'")
+        if not 0 < self.fin_fraction <= 1:
+            raise SettingsError(f"{owner}: reference fin_fraction must be in (0, 1], got {self.fin_fraction}")
+        return design(model, step_m=self.step_m, overshoot_pct=self.overshoot_pct,
+                      rise_time_s=self.rise_time_s, settling_time_s=self.settling_time_s,
+                      fin_limit_rad=self.fin_fraction * fin_limit_rad,
+                      pitch_limit_rad=math.radians(self.pitch_limit_deg))
+
+
+def reference_settings(owner: str, raw) -> ReferenceSettings:
+    """Parse the ``reference`` table of a controller's settings."""
+    if raw is None:
+        return ReferenceSettings()
+    if not isinstance(raw, dict):
+        raise SettingsError(f"{owner}: setting 'reference' must be a table")
+    try:
+        return ReferenceSettings(**raw)
+    except TypeError as e:
+        raise SettingsError(f"{owner}: reference: {e}") from None

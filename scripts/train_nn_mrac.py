@@ -23,7 +23,8 @@ def main() -> None:
                                           inputs=args.inputs, seed=args.seed))
         print(f"{path}: {meta['iterations']} LM iterations in {meta['train_seconds']:.1f} s, loss "
               f"{meta['loss_initial']:.4g} -> {meta['loss_final']:.4g}, RMS tracking error over "
-              f"{len(meta['runs'])} runs {meta['rms_tracking_error_m'] * 100:.2f} cm")
+              f"{len(meta['runs'])} runs {meta['rms_tracking_error_untrained_m'] * 100:.2f} cm untrained -> "
+              f"{meta['rms_tracking_error_m'] * 100:.2f} cm")
 
 
 if __name__ == "__main__":

@@ -44,7 +44,6 @@ def prestero_vertical_plane(cs, delta):
 
 def integrate_ode(cs, schedule, duration, t_eval, u0):
     cmd = piecewise_constant(schedule)
-    rhs = prestero_vertical_plane(cs, cmd)
     edges = sorted({t for t, _ in schedule if 0 < t < duration} | {0.0, duration})
     state, out_t, out_y = [0.0, 0.0, 0.0, u0, 0.0, 0.0], [], []
     for a, b in zip(edges[:-1], edges[1:]):
