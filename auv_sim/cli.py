@@ -11,6 +11,7 @@ EPILOG = """examples:
   auv-sim run scenarios/my.toml --no-record
   auv-sim study paper                   the paper's 3 cases x 4 controllers x 2 plants
   auv-sim list                          scenarios, coefficient sets, controllers
+  auv-sim design --rise 1.68            the paper's specification: infeasible, and what is feasible
   auv-sim openloop --schedule 0:0 2:-4 4:0 --duration 10 --out runs/openloop.csv
 
 Sign convention: SNAME (z down = depth, theta bow-up, stern plane > 0 dives). SI units, radians,
@@ -52,6 +53,39 @@ def _cmd_list(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_design(args: argparse.Namespace) -> int:
+    import math
+    import warnings
+
+    import numpy as np
+
+    from controllers import reference_model as ref
+
+    from . import linear
+
+    model = linear.from_coefficients(args.set)
+    fin = math.radians(args.fin_limit) if args.fin_limit else model.fin_limit_rad
+    rows = []
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rows.append(("designed", ref.design(model, step_m=args.step, overshoot_pct=args.overshoot,
+                                            rise_time_s=args.rise, settling_time_s=args.settling,
+                                            fin_limit_rad=fin, pitch_limit_rad=math.radians(args.pitch_limit))))
+    rows.append(("paper-printed", ref.paper_printed(model, args.step)))
+    print(f"design model: {model.source}; eigenvalues {np.round(np.sort_complex(model.eigenvalues()), 3)}")
+    for label, rm in rows:
+        m = rm.metrics
+        print(f"\n{label}: {rm.name}")
+        print(f"  {args.step:g} m step: rise {m.rise_time_s:.2f} s, overshoot {m.overshoot_pct:.2f} %, "
+              f"settling {m.settling_time_s:.2f} s; peak fin {math.degrees(rm.peak_fin_rad):.1f} deg, "
+              f"peak pitch {math.degrees(rm.peak_pitch_rad):.1f} deg")
+        print(f"  Erzberger residuals {rm.erzberger_residuals[0]:.3g}, {rm.erzberger_residuals[1]:.3g}; "
+              f"poles {np.round(np.sort_complex(rm.poles), 3)}")
+        if rm.message:
+            print(f"  note: {rm.message}")
+    return 0
+
+
 def _cmd_run(args: argparse.Namespace) -> int:
     from .experiment import run_scenario_cli
 
@@ -86,6 +120,16 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--controllers", default="mrac,nn-mrac,nn-mrac-offline,pid,lqr",
                    help="comma list; each X runs with the settings of scenario X-step")
     s.set_defaults(func=_cmd_study)
+
+    d = sub.add_parser("design", help="design a reference model from specifications and show its figures")
+    d.add_argument("--set", default="prestero-table-9.3", help="coefficient set of the design model")
+    d.add_argument("--step", type=float, default=2.0, help="design step in m (default 2)")
+    d.add_argument("--overshoot", type=float, default=2.46, help="overshoot target in %% (default 2.46)")
+    d.add_argument("--rise", type=float, default=None, help="10-90 %% rise-time target in s")
+    d.add_argument("--settling", type=float, default=None, help="2 %% settling-time target in s")
+    d.add_argument("--fin-limit", type=float, default=None, help="fin limit in deg (default: the set's)")
+    d.add_argument("--pitch-limit", type=float, default=30.0, help="pitch limit in deg (default 30)")
+    d.set_defaults(func=_cmd_design)
 
     ls = sub.add_parser("list", help="list scenarios, coefficient sets and controllers")
     ls.set_defaults(func=_cmd_list)

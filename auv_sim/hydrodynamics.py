@@ -117,6 +117,10 @@ class Hydrodynamics:
             self.fin_matrix[_AXIS[name[0]], 0 if fin == "s" else 1] = cs[name]
         self.propulsion = np.zeros(6)
         self.propulsion[0], self.propulsion[3] = cs["X_prop"], cs["K_prop"]
+        # all terms but C_A as one matrix over [nu|nu| (6), lift monomials, u^2 ds, u^2 dr, 1]
+        e = effects
+        self._combined = np.hstack((self.drag_matrix * e.drag, self.lift_matrix * e.lift,
+                                    self.fin_matrix * e.fins, (self.propulsion * e.propulsion)[:, None]))
 
     def lift_coefficients(self) -> dict[str, float]:
         """The lift part of each combined coefficient (combined minus added-mass part)."""
@@ -128,16 +132,10 @@ class Hydrodynamics:
 
     def force(self, nu_r: np.ndarray, stern_rad: float, rudder_rad: float = 0.0) -> np.ndarray:
         """Body-frame hydrodynamic force/moment [X Y Z K M N] without -M_A nu_dot and restoring."""
-        e = self.effects
-        tau = np.zeros(6)
-        if e.added_mass_coriolis:
+        uu = nu_r[U] * nu_r[U]
+        feats = np.concatenate((nu_r * np.abs(nu_r), nu_r[self._pi] * nu_r[self._pj],
+                                (uu * stern_rad, uu * rudder_rad, 1.0)))
+        tau = self._combined @ feats
+        if self.effects.added_mass_coriolis:
             tau += coriolis_added_mass(self.M_A, nu_r)
-        if e.lift:
-            tau += self.lift_matrix @ (nu_r[self._pi] * nu_r[self._pj])
-        if e.drag:
-            tau += self.drag_matrix @ (nu_r * np.abs(nu_r))
-        if e.fins:
-            tau += self.fin_matrix @ (nu_r[U] ** 2 * np.array((stern_rad, rudder_rad)))
-        if e.propulsion:
-            tau += self.propulsion
         return tau

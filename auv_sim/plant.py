@@ -105,6 +105,14 @@ class RemusPlant:
         self._ma_full = np.zeros((m.nv, m.nv))
         self._mfull = np.zeros((m.nv, m.nv))
         self._bias = np.zeros(m.nv)
+        # With only the free joint, M_gen = T^T M_b T for the constant body-frame matrix M_b (T =
+        # diag(R^T, I) maps qvel to body velocity), so (M_RB + M_A)^-1 needs no solve per call:
+        # M_A (M_RB + M_A)^-1 in generalised coordinates is T^T [M_A (M_b + M_A)^-1] T.
+        self._free_only = m.nv == 6
+        if self._free_only:
+            mujoco.mj_forward(m, self.data)  # identity attitude: M_gen = M_b (no callback yet)
+            mujoco.mj_fullM(m, self.data, self._mfull)
+            self._ma_gain = self.hydro.M_A @ np.linalg.inv(self._mfull + self.hydro.M_A)
         self._callback_error: BaseException | None = None
         passive.register(m, self._on_passive)
         self._finalizer = weakref.finalize(self, passive.unregister, m._address)
@@ -202,6 +210,15 @@ class RemusPlant:
         tau = np.empty(6)
         tau[:3] = rot @ tau_b[:3]
         tau[3:] = tau_b[3:]
+        if self.effects.added_mass and self._free_only:
+            mujoco.mj_rne(m, d, 0, self._bias)
+            total = tau + d.qfrc_applied - self._bias
+            body = np.concatenate((rot.T @ total[:3], total[3:]))
+            corr = self._ma_gain @ body
+            tau[:3] -= rot @ corr[:3]
+            tau[3:] -= corr[3:]
+            d.qfrc_passive[:] += tau
+            return
         f = np.zeros(m.nv)
         f[v0:v0 + 6] = tau
         if self.effects.added_mass:

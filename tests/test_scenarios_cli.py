@@ -133,3 +133,9 @@ def test_interrupted_run_still_leaves_a_valid_recording(tmp_path, monkeypatch):
         run_scenario(S.load("mrac-sine-linear"), record_path=tmp_path / "cut.rrd")
     assert 200 < len(e.value.partial["t"]) < 300
     _verify(tmp_path / "cut.rrd")
+
+
+def test_cli_design_reports_infeasible_paper_spec(capsys):
+    assert main(["design", "--rise", "1.68"]) == 0
+    out = capsys.readouterr().out
+    assert "infeasible reference model" in out and "Erzberger residuals 426" in out
