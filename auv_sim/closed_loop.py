@@ -82,6 +82,7 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
     fin_m = _fin_moment(plant) if disturbances.sine_where == "pitch-moment" else 0.0  # N*m per rad
     s = plant.reset(depth_m=start_depth_m, **(initial or {}))
     controller.reset()
+    disturbances.reset()
     u_ctrl = 0.0
     k = 0
 

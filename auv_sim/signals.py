@@ -82,6 +82,10 @@ class Disturbances:
                 raise ValueError(f"disturbance {k} must be a finite number (noise >= 0), got {v!r}")
         if len(self.current_ned_mps) != 3 or not all(math.isfinite(c) for c in self.current_ned_mps):
             raise ValueError(f"current_ned_mps must be 3 finite numbers, got {self.current_ned_mps!r}")
+        self.reset()
+
+    def reset(self) -> None:
+        """Restart the noise sequence from ``seed`` (every run starts here, so runs repeat exactly)."""
         object.__setattr__(self, "_rng", np.random.default_rng(self.seed))
 
     def sine_rad(self, t: float) -> float:

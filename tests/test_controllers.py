@@ -158,3 +158,12 @@ def test_paper_law_variant_runs_and_differs():
     _, paper = run("mrac", {"law": "paper", "alpha": 0.5, "beta": 0.5}, PLUS30)
     _, integral = run("mrac", {}, PLUS30)
     assert not np.allclose(paper["fin"], integral["fin"])
+
+
+def test_papers_printed_reference_model_is_available_but_not_followable():
+    from auv_sim.closed_loop import ClosedLoopDiverged
+
+    c = make_controller("mrac", NOMINAL, {"reference": {"source": "paper-printed"}})
+    assert c.ref.erzberger_residuals[0] > 400
+    with pytest.raises(ClosedLoopDiverged, match="pitch beyond"):
+        run_closed_loop(LinearPlant(NOMINAL), c, DepthCommand(), 20.0)

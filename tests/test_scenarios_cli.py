@@ -139,3 +139,12 @@ def test_cli_design_reports_infeasible_paper_spec(capsys):
     assert main(["design", "--rise", "1.68"]) == 0
     out = capsys.readouterr().out
     assert "infeasible reference model" in out and "Erzberger residuals 426" in out
+
+
+def test_noisy_runs_are_seeded_and_repeat():
+    sc = S.load("mrac-sine-linear").with_changes(scenario={"duration_s": 5.0, "seed": 7},
+                                                 disturbance={"noise_depth_m": 0.05, "noise_pitch_deg": 0.5})
+    a, b = run_scenario(sc).result, run_scenario(sc).result
+    np.testing.assert_array_equal(a["fin"], b["fin"])
+    c = run_scenario(sc.with_changes(scenario={"seed": 8})).result
+    assert not np.array_equal(a["fin"], c["fin"])
