@@ -25,10 +25,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import solve_continuous_lyapunov
 
-from . import reference_model as ref
-from .hedging import ActuatorHedge
+from .reference_loop import ReferenceLoop
 from .reference_model import reference_settings
 from .base import (Controller, DEFAULT_RATE_HZ, SettingsError, as_matrix, check_nonnegative,
                    check_positive, require_positive_definite)
@@ -76,41 +74,28 @@ class MRAC(Controller):
             check_positive(self.name, projection=st.projection)
         self.alpha = as_matrix(self.name, "alpha", st.alpha, 4)
         self.alpha_p = as_matrix(self.name, "alpha_p", st.alpha_p, 4)
-        q = as_matrix(self.name, "q", st.q, 4)
-        require_positive_definite(self.name, "q", q)
         require_positive_definite(self.name, "alpha", self.alpha, semi=st.law == "paper")
         require_positive_definite(self.name, "alpha_p", self.alpha_p, semi=True)
-        self.ref = self._ref_settings.build(model, self.fin_limit_rad, self.name)
-        am = self.ref.Am
-        if np.linalg.eigvals(am).real.max() >= 0:
-            raise SettingsError(f"{self.name}: the reference model is not stable")
-        self.P = solve_continuous_lyapunov(am.T, -q)
-        self.Q = q
-        bpinv = np.linalg.pinv(model.B)
-        self.Kx0 = (bpinv @ (am - model.A)).ravel()   # = -K for a designed model
-        self.Ku0 = float((bpinv @ self.ref.Bm)[0, 0])  # = K_z
-        check_nonnegative(self.name, actuator_tau_s=st.actuator_tau_s)
-        self._phi, self._gam = ref.zoh(am, self.ref.Bm, self.period_s)
-        self.hedge = ActuatorHedge(am, model.B, st.actuator_tau_s, self.period_s)
+        self.loop = ReferenceLoop(self.name, model, self._ref_settings, st.q, self.fin_limit_rad,
+                                  self.period_s, st.actuator_tau_s)
+        self.ref, self.P, self.Kx0, self.Ku0 = self.loop.ref, self.loop.P, self.loop.Kx0, self.loop.Ku0
         self.reset()
 
     def reset(self) -> None:
-        if not hasattr(self, "Kx0"):
+        if not hasattr(self, "loop"):
             return
-        self.x_m = np.zeros(4)
+        self.loop.reset()
         self.Kx_i = np.zeros(4)
         self.Ku_i = 0.0
         self.kb = 0.0
         self.y_e = 0.0
-        self._z_m = 0.0
-        self.hedge.reset()
         self.saturated = False
         self._last = (self.Kx0.copy(), self.Ku0)
 
     # -- the laws, also used by the Lyapunov test -------------------------------------------
     def output_error(self, x: np.ndarray, x_m: np.ndarray) -> float:
         """y_e = B^T P (x - x_m), the hyperstable block's scalar output."""
-        return float(self.model.B[:, 0] @ self.P @ (x - x_m))
+        return self.loop.output_error(x, x_m)
 
     def adaptation_rates(self, x: np.ndarray, u_m: float, y_e: float):
         """(dK_x/dt, dK_u/dt, dk_b/dt) of the integral law, with the robust terms that are switched on."""
@@ -136,7 +121,7 @@ class MRAC(Controller):
     def _step(self, t_s, x, depth_cmd_m):
         st, T = self.settings, self.period_s
         u_m = depth_cmd_m
-        y_e = self.y_e = self.output_error(x, self.x_m)
+        y_e = self.y_e = self.loop.output_error(x)
         adapt = abs(y_e) > st.dead_zone and not (st.saturation == "freeze" and self.saturated)
         if st.law == "integral" and adapt:
             dkx, dku, dkb = self.adaptation_rates(x, u_m, y_e)
@@ -161,13 +146,11 @@ class MRAC(Controller):
         u = float(kx @ x + ku * u_m + self.kb)
         u_sat = min(max(u, -self.fin_limit_rad), self.fin_limit_rad)
         self.saturated = u_sat != u
-        self._z_m = float(self.x_m[2])
-        self.x_m = self._phi @ self.x_m + self._gam[:, 0] * u_m
-        self.x_m += self.hedge.correction(u, u_sat, saturation=st.saturation == "hedge", lag=st.actuator_hedge)
+        self.loop.advance(u_m, u, u_sat, hedge_saturation=st.saturation == "hedge", hedge_lag=st.actuator_hedge)
         return u
 
     def reference_depth(self) -> float:
-        return self._z_m
+        return self.loop.z_m
 
     def telemetry(self) -> dict[str, float]:
         kx, ku = self._last

@@ -24,12 +24,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy.linalg import solve_continuous_lyapunov
 
-from . import reference_model as ref
-from .base import (Controller, DEFAULT_RATE_HZ, SettingsError, as_matrix, check_nonnegative, check_positive,
-                   require_positive_definite)
-from .hedging import ActuatorHedge
+from .base import Controller, DEFAULT_RATE_HZ, SettingsError, check_positive
+from .reference_loop import ReferenceLoop
 from .reference_model import reference_settings
 
 WEIGHTS_DIR = Path(__file__).with_name("weights")
@@ -87,16 +84,9 @@ class NNMRAC(Controller):
         check_positive(self.name, gamma=st.gamma, hidden=st.hidden)
         if st.projection is not None:
             check_positive(self.name, projection=st.projection)
-        q = as_matrix(self.name, "q", st.q, 4)
-        require_positive_definite(self.name, "q", q)
-        self.ref = self._ref_settings.build(model, self.fin_limit_rad, self.name)
-        self.P = solve_continuous_lyapunov(self.ref.Am.T, -q)
-        bpinv = np.linalg.pinv(model.B)
-        self.Kx0 = (bpinv @ (self.ref.Am - model.A)).ravel()
-        self.Ku0 = float((bpinv @ self.ref.Bm)[0, 0])
-        self._phi, self._gam = ref.zoh(self.ref.Am, self.ref.Bm, self.period_s)
-        check_nonnegative(self.name, actuator_tau_s=st.actuator_tau_s)
-        self.hedge = ActuatorHedge(self.ref.Am, model.B, st.actuator_tau_s, self.period_s)
+        self.loop = ReferenceLoop(self.name, model, self._ref_settings, st.q, self.fin_limit_rad,
+                                  self.period_s, st.actuator_tau_s)
+        self.ref, self.P, self.Kx0, self.Ku0 = self.loop.ref, self.loop.P, self.loop.Kx0, self.loop.Ku0
         self.n_in = INPUTS[st.inputs]
         if st.mode == "online":
             rng = np.random.default_rng(st.seed)
@@ -113,12 +103,10 @@ class NNMRAC(Controller):
     def reset(self) -> None:
         if not hasattr(self, "w0"):
             return
-        self.x_m = np.zeros(4)
+        self.loop.reset()
         self.w = self.w0.copy()
         self.y_e = 0.0
         self.u_nn = 0.0
-        self._z_m = 0.0
-        self.hedge.reset()
         self.saturated = False
 
     def hidden_output(self, xi: np.ndarray) -> np.ndarray:
@@ -135,9 +123,8 @@ class NNMRAC(Controller):
     def _step(self, t_s, x, depth_cmd_m):
         st, T = self.settings, self.period_s
         u_m = depth_cmd_m
-        e = x - self.x_m
-        self.y_e = y_e = float(self.model.B[:, 0] @ self.P @ e)
-        h = self.hidden_output(features(x, self.x_m[2], u_m, self.n_in))
+        self.y_e = y_e = self.loop.output_error(x)
+        h = self.hidden_output(features(x, self.loop.x_m[2], u_m, self.n_in))
         if self.online and not (st.saturation == "freeze" and self.saturated):
             self.w = self.w + T * self.weight_rate(h, y_e)
             if st.projection is not None:
@@ -149,13 +136,11 @@ class NNMRAC(Controller):
         u = float(self.Kx0 @ x + self.Ku0 * u_m) + self.u_nn
         u_sat = min(max(u, -self.fin_limit_rad), self.fin_limit_rad)
         self.saturated = u_sat != u
-        self._z_m = float(self.x_m[2])
-        self.x_m = self._phi @ self.x_m + self._gam[:, 0] * u_m
-        self.x_m += self.hedge.correction(u, u_sat, saturation=False, lag=st.actuator_hedge)
+        self.loop.advance(u_m, u, u_sat, hedge_saturation=False, hedge_lag=st.actuator_hedge)
         return u
 
     def reference_depth(self) -> float:
-        return self._z_m
+        return self.loop.z_m
 
     def telemetry(self) -> dict[str, float]:
         return {"y_e": self.y_e, "u_nn_rad": self.u_nn, "weight_norm": float(np.linalg.norm(self.w)),

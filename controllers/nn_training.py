@@ -112,8 +112,8 @@ def make_residual_fn(cfg: TrainingConfig, ctrl: NNMRAC, data: Rollouts, n_steps:
     f64 = torch.float64
     kx0 = torch.tensor(ctrl.Kx0, dtype=f64)
     ku0 = float(ctrl.Ku0)
-    phi_m = torch.tensor(ctrl._phi, dtype=f64)
-    gam_m = torch.tensor(ctrl._gam[:, 0], dtype=f64)
+    phi_m = torch.tensor(ctrl.loop.phi, dtype=f64)
+    gam_m = torch.tensor(ctrl.loop.gam[:, 0], dtype=f64)
     lag_g, lag_d = hedge_lag_response(ctrl.ref.Am, ctrl.model.B, ctrl.settings.actuator_tau_s, ctrl.period_s)
     lag_g = torch.tensor(lag_g, dtype=f64)
     scales = torch.tensor(FEATURE_SCALES[: ctrl.n_in], dtype=f64)
