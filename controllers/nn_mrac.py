@@ -58,8 +58,9 @@ class NNMRACSettings:
     gamma: float = 1.0            # online adaptation gain Gamma (scalar x identity)
     q: object = 1.0               # Q of P A_m + A_m^T P = -Q
     projection: float | None = 0.5   # bound on |w - w(0)| (2-norm) of the output layer (None: off)
-    saturation: str = "none"      # "none" or "freeze" (no online adaptation while the fin saturates;
+    saturation: str = "none"      # "none", "freeze" (no online adaptation while the fin saturates;
                                   # measured to lock up with trained weights on the nonlinear plant)
+                                  # or "hedge" (the reference model is hedged by the saturation, as in MRAC)
     actuator_hedge: bool = True   # hedge the modelled fin lag in the reference model, as in MRAC
     actuator_tau_s: float = 0.1
     seed: int = 0                 # hidden layer for mode "online"
@@ -79,8 +80,8 @@ class NNMRAC(Controller):
             raise SettingsError(f"{self.name}: mode {st.mode!r} unknown; use offline, online or both")
         if st.inputs not in INPUTS:
             raise SettingsError(f"{self.name}: inputs {st.inputs!r} unknown; use {', '.join(INPUTS)}")
-        if st.saturation not in ("freeze", "none"):
-            raise SettingsError(f"{self.name}: saturation {st.saturation!r} unknown; use freeze or none")
+        if st.saturation not in ("none", "freeze", "hedge"):
+            raise SettingsError(f"{self.name}: saturation {st.saturation!r} unknown; use none, freeze or hedge")
         check_positive(self.name, gamma=st.gamma, hidden=st.hidden)
         if st.projection is not None:
             check_positive(self.name, projection=st.projection)
@@ -136,7 +137,7 @@ class NNMRAC(Controller):
         u = float(self.Kx0 @ x + self.Ku0 * u_m) + self.u_nn
         u_sat = min(max(u, -self.fin_limit_rad), self.fin_limit_rad)
         self.saturated = u_sat != u
-        self.loop.advance(u_m, u, u_sat, hedge_saturation=False, hedge_lag=st.actuator_hedge)
+        self.loop.advance(u_m, u, u_sat, hedge_saturation=st.saturation == "hedge", hedge_lag=st.actuator_hedge)
         return u
 
     def reference_depth(self) -> float:
