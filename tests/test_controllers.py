@@ -167,3 +167,51 @@ def test_papers_printed_reference_model_is_available_but_not_followable():
     assert c.ref.erzberger_residuals[0] > 400
     with pytest.raises(ClosedLoopDiverged, match="pitch beyond"):
         run_closed_loop(LinearPlant(NOMINAL), c, DepthCommand(), 20.0)
+
+
+def _linear_run(settings, plant=PLUS30, dist=Disturbances(), duration=20.0, **lin):
+    c = make_controller("mrac", NOMINAL, settings)
+    lp = LinearPlant(plant)
+    for k, v in lin.items():
+        setattr(lp, k, v)
+    return c, run_closed_loop(lp, c, DepthCommand(), duration, disturbances=dist)
+
+
+def test_projection_bounds_the_gains():
+    free, _ = _linear_run({})
+    c, _ = _linear_run({"projection": 0.01})
+    bound = 0.01 * np.maximum(np.abs(c.Kx0), 0.01)
+    assert np.any(np.abs(free.Kx_i) > bound)  # without projection the gains go beyond the box
+    assert np.all(np.abs(c.Kx_i) <= bound + 1e-15)
+
+
+def test_dead_zone_stops_adaptation():
+    c, _ = _linear_run({"dead_zone": 1e6})
+    assert np.all(c.Kx_i == 0) and c.Ku_i == 0
+
+
+def test_sigma_modification_leaks_the_integral_gains():
+    free, _ = _linear_run({})
+    leaky, _ = _linear_run({"sigma": 5.0})
+    assert np.linalg.norm(leaky.Kx_i) < 0.5 * np.linalg.norm(free.Kx_i)
+
+
+def test_adaptive_bias_removes_a_constant_disturbance():
+    """A constant heave force (like net buoyancy) on the linear plant: the bias term cancels it."""
+    force = np.zeros(6)
+    force[2] = -9.0
+    errs = {}
+    for gain in (0.0, 2.0):
+        c, r = _linear_run({"bias_gain": gain, "alpha": 1e-9, "beta": 1e-9}, NOMINAL, duration=60.0,
+                           disturbance_body=force)
+        errs[gain] = abs(r["z"][-1] - r["ctrl_ref"][-1])
+    assert errs[2.0] < 0.1 * errs[0.0]
+
+
+def test_freeze_stops_adaptation_while_saturated():
+    c = make_controller("mrac", NOMINAL, {"saturation": "freeze", "fin_limit_deg": 1.0})
+    x = np.array([0.0, 0.0, 0.0, 0.0])
+    c.step(0.0, x, 50.0)  # saturates
+    before = c.Kx_i.copy(), c.Ku_i
+    c.step(0.02, np.array([0.1, 0.1, 0.1, 0.1]), 50.0)
+    assert np.array_equal(c.Kx_i, before[0]) and c.Ku_i == before[1]
