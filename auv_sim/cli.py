@@ -19,14 +19,14 @@ except where an option says degrees."""
 
 
 def _cmd_openloop(args: argparse.Namespace) -> int:
-    from .actuator import FinConfig
-    from .openloop import parse_schedule, run_openloop
-    from .plant import RemusPlant
     import math
 
-    scale = {args.scale_group: args.scale} if args.scale is not None else None
+    from .actuator import FinConfig
     from .coefficients import resolve
+    from .openloop import parse_schedule, run_openloop
+    from .plant import RemusPlant
 
+    scale = {args.scale_group: args.scale} if args.scale is not None else None
     cs = resolve(args.set, scale)
     fin = FinConfig(limit_rad=cs.fin_limit_rad, time_constant_s=args.fin_tau)
     with RemusPlant(cs, timestep_s=args.timestep, fin=fin) as plant:

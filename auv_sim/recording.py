@@ -9,14 +9,23 @@ import mujoco
 import numpy as np
 import rerun as rr
 
-from .plant import MODEL_PATH
+from .plant import MODEL_PATH, STERN_PLANES
 
 TIMELINE = "sim_time"
 
 
-def _hull_mesh() -> tuple[np.ndarray, np.ndarray]:
+def _fins(m: mujoco.MjModel) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
+    """(name, hinge position, box centre relative to the hinge, box half sizes) of each stern plane."""
+    out = []
+    for name in STERN_PLANES:
+        b = m.body(name)
+        g = m.geom(int(m.body_geomadr[b.id]))
+        out.append((name, m.body_pos[b.id].copy(), g.pos.copy(), g.size.copy()))
+    return out
+
+
+def _hull_mesh(m: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
     """Vertices (m, body FRD) and triangles of the MJCF hull mesh."""
-    m = mujoco.MjModel.from_xml_path(str(MODEL_PATH))
     mid = m.mesh("hull").id
     v0, nv = m.mesh_vertadr[mid], m.mesh_vertnum[mid]
     f0, nf = m.mesh_faceadr[mid], m.mesh_facenum[mid]
@@ -39,7 +48,8 @@ def write_recording(path: Path, result, scenario=None) -> Path:
     try:
         rec.send_recording_name(name)
         rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_DOWN, static=True)  # NED
-        verts, faces = _hull_mesh()
+        model = mujoco.MjModel.from_xml_path(str(MODEL_PATH))
+        verts, faces = _hull_mesh(model)
         rec.log("world/remus/hull", rr.Mesh3D(vertex_positions=verts, triangle_indices=faces,
                                               albedo_factor=[240, 190, 30, 255]), static=True)
         meta = dict(result.meta)
@@ -69,16 +79,13 @@ def write_recording(path: Path, result, scenario=None) -> Path:
         q = result.quat  # [w x y z] -> rerun's [x y z w]
         rec.send_columns("world/remus", indexes=[times],
                          columns=rr.Transform3D.columns(translation=pos, quaternion=q[:, [1, 2, 3, 0]]))
-        fin = s["fin"]
-        half = fin / 2
+        half = s["fin"] / 2  # the stern planes turn about body y by the actual fin angle
         fq = np.stack([np.zeros_like(half), np.sin(half), np.zeros_like(half), np.cos(half)], axis=1)
-        for side, y in (("starboard", 1.0), ("port", -1.0)):
-            ent = f"world/remus/stern_plane_{side}"
-            rec.log(ent, rr.Boxes3D(centers=[[0.0, y * 0.0889, 0.0]], half_sizes=[[0.0388, 0.04285, 0.002]],
-                                    colors=[[40, 40, 40]]), static=True)
-            rec.log(ent, rr.Transform3D(translation=[-0.638, 0.0, 0.0]), static=True)
-            rec.send_columns(ent, indexes=[times],
-                             columns=rr.Transform3D.columns(quaternion=fq))
+        for name, hinge, centre, size in _fins(model):
+            ent = f"world/remus/{name}"
+            rec.log(ent, rr.Boxes3D(centers=[centre], half_sizes=[size], colors=[[40, 40, 40]]), static=True)
+            rec.send_columns(ent, indexes=[times], columns=rr.Transform3D.columns(
+                translation=np.tile(hinge, (len(half), 1)), quaternion=fq))
         path_pts = pos[np.isfinite(pos).all(axis=1)]
         rec.log("world/track", rr.LineStrips3D([path_pts[:: max(1, len(path_pts) // 2000)]]), static=True)
     finally:
