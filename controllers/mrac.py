@@ -58,8 +58,6 @@ class MRAC(Controller):
     Settings = MRACSettings
 
     def __init__(self, model, settings=None):
-        self.model = model
-        self._ref_settings = reference_settings(self.name, (settings or {}).get("reference"))
         super().__init__(model, settings)
         st = self.settings
         if st.law not in ("integral", "paper"):
@@ -76,8 +74,8 @@ class MRAC(Controller):
         self.alpha_p = as_matrix(self.name, "alpha_p", st.alpha_p, 4)
         require_positive_definite(self.name, "alpha", self.alpha, semi=st.law == "paper")
         require_positive_definite(self.name, "alpha_p", self.alpha_p, semi=True)
-        self.loop = ReferenceLoop(self.name, model, self._ref_settings, st.q, self.fin_limit_rad,
-                                  self.period_s, st.actuator_tau_s)
+        self.loop = ReferenceLoop(self.name, model, reference_settings(self.name, st.reference), st.q,
+                                  self.fin_limit_rad, self.period_s, st.actuator_tau_s)
         self.ref, self.P, self.Kx0, self.Ku0 = self.loop.ref, self.loop.P, self.loop.Kx0, self.loop.Ku0
         self.reset()
 

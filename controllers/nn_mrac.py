@@ -72,8 +72,6 @@ class NNMRAC(Controller):
     Settings = NNMRACSettings
 
     def __init__(self, model, settings=None):
-        self.model = model
-        self._ref_settings = reference_settings(self.name, (settings or {}).get("reference"))
         super().__init__(model, settings)
         st = self.settings
         if st.mode not in ("offline", "online", "both"):
@@ -85,8 +83,8 @@ class NNMRAC(Controller):
         check_positive(self.name, gamma=st.gamma, hidden=st.hidden)
         if st.projection is not None:
             check_positive(self.name, projection=st.projection)
-        self.loop = ReferenceLoop(self.name, model, self._ref_settings, st.q, self.fin_limit_rad,
-                                  self.period_s, st.actuator_tau_s)
+        self.loop = ReferenceLoop(self.name, model, reference_settings(self.name, st.reference), st.q,
+                                  self.fin_limit_rad, self.period_s, st.actuator_tau_s)
         self.ref, self.P, self.Kx0, self.Ku0 = self.loop.ref, self.loop.P, self.loop.Kx0, self.loop.Ku0
         self.n_in = INPUTS[st.inputs]
         if st.mode == "online":
