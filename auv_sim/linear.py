@@ -57,12 +57,18 @@ def depth_plane_derivatives(cs: CoefficientSet) -> dict[str, float]:
             "M_theta": -(cs["z_g"] * cs["W"] - cs["z_b"] * cs["B"]), "M_ds": cs["M_uuds"] * u**2}
 
 
+def _eq4_mass(d: dict[str, float]) -> np.ndarray:
+    """The left-hand matrix M of eq. (4)."""
+    m, xg = d["m"], d["x_g"]
+    return np.array([[m - d["Z_wdot"], -(m * xg + d["Z_qdot"]), 0, 0],
+                     [-(m * xg + d["M_wdot"]), d["I_yy"] - d["M_qdot"], 0, 0],
+                     [0, 0, 1, 0], [0, 0, 0, 1]])
+
+
 def eq4(d: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
     """The paper's eq. (4): A = M^-1 F, B = M^-1 G from the depth-plane derivatives ``d``."""
     m, xg, u = d["m"], d["x_g"], d["U"]
-    mass = np.array([[m - d["Z_wdot"], -(m * xg + d["Z_qdot"]), 0, 0],
-                     [-(m * xg + d["M_wdot"]), d["I_yy"] - d["M_qdot"], 0, 0],
-                     [0, 0, 1, 0], [0, 0, 0, 1]])
+    mass = _eq4_mass(d)
     f = np.array([[d["Z_w"], m * u + d["Z_q"], 0, 0],
                   [d["M_w"], -(m * xg * u - d["M_q"]), 0, d["M_theta"]],
                   [1, 0, 0, -u], [0, 1, 0, 0]])
@@ -71,11 +77,8 @@ def eq4(d: dict[str, float]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def _eq4_forcing(d: dict[str, float]) -> np.ndarray:
-    m, xg = d["m"], d["x_g"]
-    mass = np.array([[m - d["Z_wdot"], -(m * xg + d["Z_qdot"])], [-(m * xg + d["M_wdot"]), d["I_yy"] - d["M_qdot"]]])
-    e = np.zeros((4, 2))
-    e[:2] = np.linalg.inv(mass)
-    return e
+    """E = M^-1 [e_Z e_M]: the response of x_dot to a heave force and a pitch moment."""
+    return np.linalg.inv(_eq4_mass(d))[:, :2]
 
 
 def from_coefficients(spec: "str | CoefficientSet" = "prestero-appb", *, surge_coupling: bool = True,

@@ -69,8 +69,8 @@ def _write_tables(out: Path, results, seconds: float) -> None:
         rows.append((f"{plant} / {case} / {ctrl}", exp.metrics, exp.error))
         rec = {"plant": plant, "case": case, "controller": ctrl, "error": exp.error,
                "wall_s": round(exp.seconds, 2)}
-        rec.update({k: (None if exp.metrics is None else _json(v)) for k, v in
-                    (exp.metrics.as_dict().items() if exp.metrics else [(k, None) for k in LABELS])})
+        values = exp.metrics.as_dict() if exp.metrics is not None else dict.fromkeys(LABELS)
+        rec.update({k: _json(v) for k, v in values.items()})
         records.append(rec)
     md = ["# Study: the paper's cases on both plants", "",
           f"{len(results)} runs in {seconds:.0f} s. Metrics from the step (t = 10 s) to the end (t = 40 s); "

@@ -54,6 +54,12 @@ def check_nonnegative(name: str, **values: float) -> None:
             raise SettingsError(f"{name}: setting {key!r} must be >= 0 and finite, got {v!r}")
 
 
+def check_choice(name: str, key: str, value, choices) -> None:
+    """``value`` must be one of ``choices``; the error names the controller, the setting and the options."""
+    if value not in choices:
+        raise SettingsError(f"{name}: {key} {value!r} unknown; use {', '.join(map(str, choices))}")
+
+
 def as_matrix(name: str, key: str, value, n: int) -> np.ndarray:
     """A scalar, a length-n diagonal or an n x n matrix as an n x n array."""
     a = np.asarray(value, dtype=float)
@@ -76,7 +82,8 @@ def require_positive_definite(name: str, key: str, m: np.ndarray, semi: bool = F
 
 
 class Controller(ABC):
-    """Base class. Subclasses set ``name`` and ``Settings`` and implement ``_step``."""
+    """Base class. Subclasses set ``name`` and ``Settings``, design in ``__init__`` (ending with
+    ``self.reset()``), and implement ``reset`` and ``_step``."""
 
     name: ClassVar[str]
     Settings: ClassVar[type]
@@ -92,7 +99,6 @@ class Controller(ABC):
             check_positive(self.name, fin_limit_deg=lim)
         self.fin_limit_rad = math.radians(lim) if lim is not None else model.fin_limit_rad
         self.period_s = 1.0 / self.rate_hz
-        self.reset()
 
     @abstractmethod
     def reset(self) -> None:

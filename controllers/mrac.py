@@ -28,7 +28,7 @@ import numpy as np
 
 from .reference_loop import ReferenceLoop
 from .reference_model import reference_settings
-from .base import (Controller, DEFAULT_RATE_HZ, SettingsError, as_matrix, check_nonnegative,
+from .base import (Controller, DEFAULT_RATE_HZ, as_matrix, check_choice, check_nonnegative,
                    check_positive, require_positive_definite)
 
 
@@ -60,10 +60,8 @@ class MRAC(Controller):
     def __init__(self, model, settings=None):
         super().__init__(model, settings)
         st = self.settings
-        if st.law not in ("integral", "paper"):
-            raise SettingsError(f"{self.name}: law {st.law!r} unknown; use 'integral' or 'paper'")
-        if st.saturation not in ("none", "freeze", "hedge"):
-            raise SettingsError(f"{self.name}: saturation {st.saturation!r} unknown; use none, freeze or hedge")
+        check_choice(self.name, "law", st.law, ("integral", "paper"))
+        check_choice(self.name, "saturation", st.saturation, ("none", "freeze", "hedge"))
         if st.law == "integral":
             check_positive(self.name, beta=st.beta)
         check_nonnegative(self.name, beta_p=st.beta_p, sigma=st.sigma, e_mod=st.e_mod,
@@ -80,8 +78,6 @@ class MRAC(Controller):
         self.reset()
 
     def reset(self) -> None:
-        if not hasattr(self, "loop"):
-            return
         self.loop.reset()
         self.Kx_i = np.zeros(4)
         self.Ku_i = 0.0

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import Controller, DEFAULT_RATE_HZ, SettingsError, check_positive
+from .base import Controller, DEFAULT_RATE_HZ, SettingsError, check_choice, check_positive
 from .reference_loop import ReferenceLoop
 from .reference_model import reference_settings
 
@@ -74,12 +74,9 @@ class NNMRAC(Controller):
     def __init__(self, model, settings=None):
         super().__init__(model, settings)
         st = self.settings
-        if st.mode not in ("offline", "online", "both"):
-            raise SettingsError(f"{self.name}: mode {st.mode!r} unknown; use offline, online or both")
-        if st.inputs not in INPUTS:
-            raise SettingsError(f"{self.name}: inputs {st.inputs!r} unknown; use {', '.join(INPUTS)}")
-        if st.saturation not in ("none", "freeze", "hedge"):
-            raise SettingsError(f"{self.name}: saturation {st.saturation!r} unknown; use none, freeze or hedge")
+        check_choice(self.name, "mode", st.mode, ("offline", "online", "both"))
+        check_choice(self.name, "inputs", st.inputs, tuple(INPUTS))
+        check_choice(self.name, "saturation", st.saturation, ("none", "freeze", "hedge"))
         check_positive(self.name, gamma=st.gamma, hidden=st.hidden)
         if st.projection is not None:
             check_positive(self.name, projection=st.projection)
@@ -100,8 +97,6 @@ class NNMRAC(Controller):
         self.reset()
 
     def reset(self) -> None:
-        if not hasattr(self, "w0"):
-            return
         self.loop.reset()
         self.w = self.w0.copy()
         self.y_e = 0.0

@@ -21,7 +21,7 @@ from scipy.optimize import brentq
 
 from auv_sim.linear import LinearModel
 
-from .base import SettingsError
+from .base import SettingsError, check_choice
 
 # Candidate (rho1, rho2): real poles at -rho omega. Slow real poles keep the initial fin jump K_z u_m
 # small, which is what binds at realistic fin limits (docs/controllers.md shows the trade).
@@ -316,8 +316,7 @@ class ReferenceSettings:
     def build(self, model, fin_limit_rad: float, owner: str) -> ReferenceModel:
         if self.source == "paper-printed":
             return paper_printed(model, self.step_m)
-        if self.source != "design":
-            raise SettingsError(f"{owner}: reference source {self.source!r} unknown; use 'design' or 'paper-printed'")
+        check_choice(owner, "reference source", self.source, ("design", "paper-printed"))
         if not 0 < self.fin_fraction <= 1:
             raise SettingsError(f"{owner}: reference fin_fraction must be in (0, 1], got {self.fin_fraction}")
         return design(model, step_m=self.step_m, overshoot_pct=self.overshoot_pct,
