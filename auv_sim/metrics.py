@@ -9,6 +9,37 @@ import numpy as np
 
 
 @dataclass(frozen=True)
+class StepMetrics:
+    """Step-response figures of depth: 10-90 % rise (s), overshoot (%), 2 % settling (s), final value (m)."""
+
+    rise_time_s: float
+    overshoot_pct: float
+    settling_time_s: float
+    final_value_m: float
+
+
+def step_metrics(t: np.ndarray, y: np.ndarray, target: float, band: float = 0.02,
+                 final: float = 1.0) -> StepMetrics:
+    """Rise (10-90 % of ``target``), overshoot beyond and settling within ``band`` of ``final * target``
+    (``final`` = 1 unless the response should end elsewhere) of a step response y(t) from y(0) = 0."""
+    if target == 0:
+        raise ValueError("step metrics need a non-zero target")
+    s = y / target
+    i10 = np.argmax(s >= 0.1) if np.any(s >= 0.1) else None
+    i90 = np.argmax(s >= 0.9) if np.any(s >= 0.9) else None
+    rise = float(t[i90] - t[i10]) if i10 is not None and i90 is not None else math.inf
+    overshoot = max(0.0, float(s.max() - final) * 100.0)
+    outside = np.nonzero(np.abs(s - final) > band)[0]
+    if len(outside) == 0:
+        settle = 0.0
+    elif outside[-1] == len(t) - 1:
+        settle = math.inf
+    else:
+        settle = float(t[outside[-1] + 1])
+    return StepMetrics(rise, overshoot, settle, float(y[-1]))
+
+
+@dataclass(frozen=True)
 class RunMetrics:
     rise_time_s: float          # 10-90 % of the step
     overshoot_pct: float        # beyond the final command, % of the step
@@ -46,20 +77,13 @@ def compute(t, depth, command, reference, fin, fin_limit_rad, pitch, *, step_tim
     step = float(command[-1] - y0) if step_m is None else step_m
     if step == 0:
         raise ValueError("metrics need a non-zero step")
-    s = (depth - y0) / step
-    i10 = np.argmax(s >= 0.1) if np.any(s >= 0.1) else None
-    i90 = np.argmax(s >= 0.9) if np.any(s >= 0.9) else None
-    rise = float(tt[i90] - tt[i10]) if i10 is not None and i90 is not None else math.inf
-    final = (command[-1] - y0) / step
-    overshoot = max(0.0, float((s - final).max()) * 100.0)
-    outside = np.nonzero(np.abs(s - final) > band)[0]
-    settle = 0.0 if len(outside) == 0 else (math.inf if outside[-1] == len(s) - 1 else float(tt[outside[-1] + 1]))
+    sm = step_metrics(tt, depth - y0, step, band, final=(command[-1] - y0) / step)
     err = command - depth
     dt = np.diff(t, prepend=t[0])
     tail = tt >= 0.9 * tt[-1]
     sat = np.abs(fin) >= fin_limit_rad * (1 - 1e-6)
     return RunMetrics(
-        rise, overshoot, settle, float(np.mean(np.abs(err[tail]))), float(np.sum(np.abs(err) * dt)),
+        sm.rise_time_s, sm.overshoot_pct, sm.settling_time_s, float(np.mean(np.abs(err[tail]))), float(np.sum(np.abs(err) * dt)),
         float(np.sum(err**2 * dt)), float(np.sqrt(np.mean((depth - reference) ** 2))),
         float(np.max(np.abs(depth - reference))), math.degrees(float(np.max(np.abs(fin)))),
         math.degrees(float(np.sqrt(np.mean(fin**2)))), float(np.sum(dt[sat])),

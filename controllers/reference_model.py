@@ -20,6 +20,7 @@ from scipy.linalg import expm
 from scipy.optimize import brentq
 
 from auv_sim.linear import LinearModel
+from auv_sim.metrics import StepMetrics, step_metrics
 
 from .base import SettingsError, check_choice
 
@@ -31,16 +32,6 @@ DEFAULT_SHAPE = POLE_SHAPES[0]
 
 class InfeasibleSpecification(ValueError):
     """The step targets cannot be met within the fin and pitch limits."""
-
-
-@dataclass(frozen=True)
-class StepMetrics:
-    """Step-response figures of depth: 10-90 % rise (s), overshoot (%), 2 % settling (s), final value (m)."""
-
-    rise_time_s: float
-    overshoot_pct: float
-    settling_time_s: float
-    final_value_m: float
 
 
 @dataclass(frozen=True)
@@ -109,25 +100,6 @@ def step_response(am: np.ndarray, bm: np.ndarray, k: np.ndarray, kz: float, step
     x = step_states(am, bm, step_m, t)
     fin = -(x @ k.ravel()) + kz * step_m
     return t, x, fin
-
-
-def step_metrics(t: np.ndarray, y: np.ndarray, target: float, band: float = 0.02) -> StepMetrics:
-    """Rise (10-90 %), overshoot, settling (within ``band`` of target) of a step response y(t)."""
-    if target == 0:
-        raise ValueError("step metrics need a non-zero target")
-    s = y / target
-    i10 = np.argmax(s >= 0.1) if np.any(s >= 0.1) else None
-    i90 = np.argmax(s >= 0.9) if np.any(s >= 0.9) else None
-    rise = float(t[i90] - t[i10]) if i10 is not None and i90 is not None else math.inf
-    overshoot = max(0.0, float(s.max() - 1.0) * 100.0)
-    outside = np.nonzero(np.abs(s - 1.0) > band)[0]
-    if len(outside) == 0:
-        settle = 0.0
-    elif outside[-1] == len(t) - 1:
-        settle = math.inf
-    else:
-        settle = float(t[outside[-1] + 1])
-    return StepMetrics(rise, overshoot, settle, float(y[-1]))
 
 
 def _from_gain(model: LinearModel, k: np.ndarray, step_m: float, name: str) -> ReferenceModel:
