@@ -205,7 +205,7 @@ def train(cfg: TrainingConfig = TrainingConfig(), out: Path | None = None, show_
     params = [net.hidden.weight, net.hidden.bias, net.out.weight]
     shapes = [tuple(p.shape) for p in params]
     theta0 = torch.cat([p.detach().reshape(-1) for p in params])
-    residuals = make_residual_fn(cfg, ctrl, data, n, [(s[0], s[1]) if len(s) == 2 else s for s in shapes])
+    residuals = make_residual_fn(cfg, ctrl, data, n, shapes)
     t0 = time.perf_counter()
     bar = tqdm(total=cfg.iterations, desc="NN-MRAC LM training", disable=not show_progress)
     theta, history = levenberg_marquardt(residuals, theta0, cfg.iterations, bar)

@@ -81,3 +81,16 @@ def test_openloop_history_and_csv(tmp_path):
 def test_bad_schedule_entry():
     with pytest.raises(ValueError, match="bad schedule entry '2-4'"):
         parse_schedule(["2-4"])
+
+
+def test_general_added_mass_path_matches_the_free_joint_shortcut():
+    """The dense solve (models with more than the free joint) and the constant body-frame gain agree."""
+    runs = []
+    for shortcut in (True, False):
+        with RemusPlant() as p:
+            p._free_only = shortcut
+            p.reset(theta_rad=0.1, q_rad_s=0.05)
+            for k in range(300):
+                s = p.step(0.1 if k < 100 else -0.1)
+            runs.append(np.array([s.z, s.theta, s.w, s.q, s.phi, s.psi]))
+    np.testing.assert_allclose(runs[0], runs[1], rtol=1e-9, atol=1e-12)
