@@ -94,3 +94,16 @@ def test_general_added_mass_path_matches_the_free_joint_shortcut():
                 s = p.step(0.1 if k < 100 else -0.1)
             runs.append(np.array([s.z, s.theta, s.w, s.q, s.phi, s.psi]))
     np.testing.assert_allclose(runs[0], runs[1], rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.parametrize("overrides", [{}, {"B": 299.0}])
+def test_level_trim_is_an_equilibrium_of_the_plant(overrides):
+    from auv_sim import coefficients as C
+    from auv_sim.trim import level_trim
+
+    cs = C.load().replaced(**overrides) if overrides else C.load()
+    t = level_trim(cs)
+    with RemusPlant(cs) as p:
+        p.reset(u_mps=t.u_mps, w_mps=t.w_mps, theta_rad=t.theta_rad, fin_rad=t.fin_rad)
+        acc = p.body_acceleration()
+    np.testing.assert_allclose(acc[[0, 2, 4]], 0.0, atol=1e-9)  # u_dot, w_dot, q_dot
