@@ -21,10 +21,10 @@ except where an option says degrees."""
 def _cmd_openloop(args: argparse.Namespace) -> int:
     import math
 
-    from .actuator import FinConfig
-    from .coefficients import resolve
-    from .openloop import parse_schedule, run_openloop
-    from .plant import RemusPlant
+    from .vehicle.actuator import FinConfig
+    from .vehicle.coefficients import resolve
+    from .vehicle.openloop import parse_schedule, run_openloop
+    from .vehicle.plant import RemusPlant
 
     scale = {args.scale_group: args.scale} if args.scale is not None else None
     cs = resolve(args.set, scale)
@@ -40,8 +40,8 @@ def _cmd_openloop(args: argparse.Namespace) -> int:
 
 
 def _cmd_list(args: argparse.Namespace) -> int:
-    from . import coefficients
-    from .scenario import available_scenarios
+    from .vehicle import coefficients
+    from .experiments.scenario import available_scenarios
     from controllers import available_controllers
 
     print("scenarios:        " + ", ".join(available_scenarios()))
@@ -61,7 +61,7 @@ def _cmd_design(args: argparse.Namespace) -> int:
 
     from controllers import reference_model as ref
 
-    from . import linear
+    from .vehicle import linear
 
     model = linear.from_coefficients(args.set)
     fin = math.radians(args.fin_limit) if args.fin_limit else model.fin_limit_rad
@@ -87,13 +87,13 @@ def _cmd_design(args: argparse.Namespace) -> int:
 
 
 def _cmd_run(args: argparse.Namespace) -> int:
-    from .experiment import run_scenario_cli
+    from .experiments.experiment import run_scenario_cli
 
     return run_scenario_cli(args)
 
 
 def _cmd_study(args: argparse.Namespace) -> int:
-    from .study import run_study_cli
+    from .experiments.study import run_study_cli
 
     return run_study_cli(args)
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from typing import Any, Mapping
 
-from auv_sim.linear import LinearModel
+from auv_sim.vehicle.linear import LinearModel
 
 from .base import Controller, SettingsError
 

@@ -20,12 +20,13 @@ from typing import Any, ClassVar, Mapping
 
 import numpy as np
 
-from auv_sim.linear import LinearModel
+from auv_sim.common.errors import InputError
+from auv_sim.vehicle.linear import LinearModel
 
 DEFAULT_RATE_HZ = 50.0
 
 
-class SettingsError(ValueError):
+class SettingsError(InputError):
     """Controller settings are malformed; the message names the controller and the setting."""
 
 

@@ -7,8 +7,9 @@ learn the actuator: without it, the 0.1 s lag makes the MRAC adaptation diverge 
 from __future__ import annotations
 
 import numpy as np
+from scipy.linalg import expm
 
-from . import reference_model as ref
+from auv_sim.vehicle.linear import zoh
 
 
 def hedge_lag_response(am: np.ndarray, b: np.ndarray, tau_s: float, period_s: float):
@@ -18,7 +19,7 @@ def hedge_lag_response(am: np.ndarray, b: np.ndarray, tau_s: float, period_s: fl
         return np.zeros(4), 0.0
     big = np.zeros((5, 5))
     big[:4, :4], big[:4, 4], big[4, 4] = am, b[:, 0], -1.0 / tau_s
-    e = ref.expm(big * period_s)
+    e = expm(big * period_s)
     return e[:4, 4], float(e[4, 4])
 
 
@@ -29,7 +30,7 @@ class ActuatorHedge:
     plant would get u; :meth:`correction` is the resulting change of the reference state."""
 
     def __init__(self, am: np.ndarray, b: np.ndarray, tau_s: float, period_s: float):
-        _, self._gam_b = ref.zoh(am, b, period_s)
+        _, self._gam_b = zoh(am, b, period_s)
         self._gain, self._decay = hedge_lag_response(am, b, tau_s, period_s)
         self.fin_model = 0.0
 

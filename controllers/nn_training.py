@@ -21,9 +21,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from auv_sim.linear import LinearModel, from_coefficients
+from auv_sim.vehicle.linear import LinearModel, from_coefficients, zoh
 
-from . import reference_model as ref
 from .hedging import hedge_lag_response
 from .nn_mrac import FEATURE_SCALES, INPUTS, NNMRAC, weights_path
 
@@ -82,9 +81,9 @@ def _scenarios(cfg: TrainingConfig, design: LinearModel, ctrl: NNMRAC):
         b5[:4, 1] = pm.E[:, 0] if pm.E is not None else 0.0
         if tau > 0:
             a5[4, 4], b5[4, 0] = -1 / tau, 1 / tau
-            phi, gam = ref.zoh(a5, b5, T)
+            phi, gam = zoh(a5, b5, T)
         else:  # instant fin: the fin state is the held command
-            phi4, gam4 = ref.zoh(pm.A, np.hstack((pm.B, b5[:4, 1:])), T)
+            phi4, gam4 = zoh(pm.A, np.hstack((pm.B, b5[:4, 1:])), T)
             phi, gam = np.zeros((5, 5)), np.zeros((5, 2))
             phi[:4, :4], gam[:4] = phi4, gam4
             gam[4, 0] = 1.0

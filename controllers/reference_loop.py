@@ -6,6 +6,8 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import solve_continuous_lyapunov
 
+from auv_sim.vehicle.linear import zoh
+
 from . import reference_model as ref
 from .base import SettingsError, as_matrix, check_nonnegative, require_positive_definite
 from .hedging import ActuatorHedge
@@ -30,7 +32,7 @@ class ReferenceLoop:
         bpinv = np.linalg.pinv(model.B)
         self.Kx0 = (bpinv @ (am - model.A)).ravel()   # = -K for a designed model
         self.Ku0 = float((bpinv @ self.ref.Bm)[0, 0])  # = K_z
-        self.phi, self.gam = ref.zoh(am, self.ref.Bm, period_s)
+        self.phi, self.gam = zoh(am, self.ref.Bm, period_s)
         self.hedge = ActuatorHedge(am, model.B, actuator_tau_s, period_s)
         self._pb = self.P @ model.B[:, 0]
         self.reset()

@@ -16,11 +16,10 @@ import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import expm
 from scipy.optimize import brentq
 
-from auv_sim.linear import LinearModel
-from auv_sim.metrics import StepMetrics, step_metrics
+from auv_sim.common.step_response import StepMetrics, step_metrics
+from auv_sim.vehicle.linear import LinearModel, zoh
 
 from .base import SettingsError, check_choice
 
@@ -55,15 +54,6 @@ class ReferenceModel:
     def discretised(self, period_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Exact zero-order-hold (Phi, Gamma) of the reference model at ``period_s``."""
         return zoh(self.Am, self.Bm, period_s)
-
-
-def zoh(a: np.ndarray, b: np.ndarray, period_s: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact zero-order-hold discretisation of x_dot = a x + b u."""
-    n, m = a.shape[0], b.shape[1]
-    big = np.zeros((n + m, n + m))
-    big[:n, :n], big[:n, n:] = a, b
-    e = expm(big * period_s)
-    return e[:n, :n], e[:n, n:]
 
 
 def erzberger_residuals(model: LinearModel, am: np.ndarray, bm: np.ndarray) -> tuple[float, float]:

@@ -13,7 +13,7 @@ import time
 
 import mujoco
 
-from auv_sim.plant import MODEL_PATH, RemusPlant
+from auv_sim.vehicle.plant import MODEL_PATH, RemusPlant
 
 
 def _best(fn, steps: int, repeats: int) -> float:

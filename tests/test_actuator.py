@@ -2,7 +2,7 @@ import math
 
 import pytest
 
-from auv_sim.actuator import FinActuator, FinConfig
+from auv_sim.vehicle.actuator import FinActuator, FinConfig
 
 
 def test_saturation_is_symmetric():

@@ -11,8 +11,8 @@ SINE_FACTOR x the linear design's late error plus SINE_PAD_M.
 import numpy as np
 import pytest
 
-from auv_sim import scenario as S
-from auv_sim.experiment import run_scenario
+from auv_sim.experiments import scenario as S
+from auv_sim.experiments.experiment import run_scenario
 
 SETTLE_FACTOR, SETTLE_PAD_S, OVERSHOOT_PAD_PCT = 2.0, 2.0, 10.0
 SINE_FACTOR, SINE_PAD_M = 1.5, 0.05
@@ -71,8 +71,8 @@ def test_sinusoid_stays_within_error_band(name):
 
 def test_published_buoyancy_leaves_no_rise_authority():
     """With Prestero's B = 308 N the trim stern plane is within 10 % of its limit (docs/results.md)."""
-    from auv_sim import coefficients as C
-    from auv_sim.trim import level_trim
+    from auv_sim.vehicle import coefficients as C
+    from auv_sim.vehicle.trim import level_trim
 
     cs = C.load()
     t = level_trim(cs)

@@ -2,7 +2,7 @@ import math
 
 import pytest
 
-from auv_sim import coefficients as C
+from auv_sim.vehicle import coefficients as C
 
 
 def test_shipped_sets_load():

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from auv_sim import linear
-from auv_sim.closed_loop import run_closed_loop
-from auv_sim.linear_plant import LinearPlant
-from auv_sim.signals import DepthCommand, Disturbances
+from auv_sim.vehicle import linear
+from auv_sim.experiments.closed_loop import run_closed_loop
+from auv_sim.vehicle.linear_plant import LinearPlant
+from auv_sim.experiments.signals import DepthCommand, Disturbances
 from controllers import SettingsError, available_controllers, make_controller
 from controllers.nn_mrac import NNMRAC
 
@@ -91,7 +91,7 @@ def test_nn_online_law_step_decreases_lyapunov_27():
 
 @pytest.mark.parametrize("name", ["pid", "lqr"])
 def test_baselines_settle_a_2m_step(name):
-    from auv_sim import metrics
+    from auv_sim.experiments import metrics
 
     _, r = run(name, duration=40.0)
     m = metrics.compute(r["t"], r["z"], r["depth_cmd"], r["z"], r["fin"], r.fin_limit_rad, r["theta"])
@@ -161,7 +161,7 @@ def test_paper_law_variant_runs_and_differs():
 
 
 def test_papers_printed_reference_model_is_available_but_not_followable():
-    from auv_sim.closed_loop import ClosedLoopDiverged
+    from auv_sim.experiments.closed_loop import ClosedLoopDiverged
 
     c = make_controller("mrac", NOMINAL, {"reference": {"source": "paper-printed"}})
     assert c.ref.erzberger_residuals[0] > 400

@@ -1,8 +1,8 @@
 import numpy as np
 import pytest
 
-from auv_sim import linear
-from auv_sim.plant import RemusPlant
+from auv_sim.vehicle import linear
+from auv_sim.vehicle.plant import RemusPlant
 
 
 def test_table_9_3_eigenvalues():
@@ -48,7 +48,7 @@ def test_paper_eq4_form_drops_the_surge_coupling():
 
 
 def test_fin_authority_gap_against_table_9_3():
-    nl = linear.depth_plane_derivatives(__import__("auv_sim.coefficients").coefficients.load())
+    nl = linear.depth_plane_derivatives(__import__("auv_sim.vehicle.coefficients", fromlist=["load"]).load())
     assert nl["Z_ds"] == pytest.approx(-22.86, abs=0.01)
     assert nl["M_ds"] == pytest.approx(-14.59, abs=0.01)
     assert 2.2 < -50.6 / nl["Z_ds"] < 2.4 and 2.2 < -34.6 / nl["M_ds"] < 2.4

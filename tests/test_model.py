@@ -2,8 +2,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from auv_sim import coefficients as C
-from auv_sim.plant import MODEL_PATH, STERN_PLANES, RemusPlant
+from auv_sim.vehicle import coefficients as C
+from auv_sim.vehicle.plant import MODEL_PATH, STERN_PLANES, RemusPlant
 
 
 def test_mjcf_loads_in_mujoco_and_dm_control():

@@ -4,9 +4,9 @@ import mujoco
 import numpy as np
 import pytest
 
-from auv_sim import passive
-from auv_sim.openloop import COLUMNS, parse_schedule, run_openloop
-from auv_sim.plant import MODEL_PATH, PlantDiverged, RemusPlant
+from auv_sim.vehicle import passive
+from auv_sim.vehicle.openloop import COLUMNS, parse_schedule, run_openloop
+from auv_sim.vehicle.plant import MODEL_PATH, PlantDiverged, RemusPlant
 
 
 def test_callback_installed_and_removed():
@@ -98,8 +98,8 @@ def test_general_added_mass_path_matches_the_free_joint_shortcut():
 
 @pytest.mark.parametrize("overrides", [{}, {"B": 299.0}])
 def test_level_trim_is_an_equilibrium_of_the_plant(overrides):
-    from auv_sim import coefficients as C
-    from auv_sim.trim import level_trim
+    from auv_sim.vehicle import coefficients as C
+    from auv_sim.vehicle.trim import level_trim
 
     cs = C.load().replaced(**overrides) if overrides else C.load()
     t = level_trim(cs)

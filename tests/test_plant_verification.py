@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from auv_sim import coefficients as C
-from auv_sim.actuator import FinConfig
-from auv_sim.hydrodynamics import Effects
-from auv_sim.openloop import piecewise_constant, run_openloop
-from auv_sim.plant import RemusPlant
+from auv_sim.vehicle import coefficients as C
+from auv_sim.vehicle.actuator import FinConfig
+from auv_sim.vehicle.hydrodynamics import Effects
+from auv_sim.vehicle.openloop import piecewise_constant, run_openloop
+from auv_sim.vehicle.plant import RemusPlant
 
 # Stern-plane pulses (s, rad): dive, climb, dive again; starts and ends on 10 ms step boundaries.
 PULSES = [(0.0, 0.0), (1.0, math.radians(6)), (3.0, 0.0), (6.0, math.radians(-8)), (8.5, 0.0),

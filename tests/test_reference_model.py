@@ -4,7 +4,7 @@ import warnings
 import numpy as np
 import pytest
 
-from auv_sim import linear
+from auv_sim.vehicle import linear
 from controllers import reference_model as R
 
 TABLE = linear.from_coefficients("prestero-table-9.3")

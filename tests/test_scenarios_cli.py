@@ -10,9 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from auv_sim import scenario as S
+from auv_sim.experiments import scenario as S
 from auv_sim.cli import main
-from auv_sim.experiment import run_scenario
+from auv_sim.experiments.experiment import run_scenario
 
 RERUN = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
 
@@ -100,7 +100,7 @@ def test_cli_bad_input_is_a_clear_error(capsys):
 
 
 def test_command_signals():
-    from auv_sim.signals import DepthCommand
+    from auv_sim.experiments.signals import DepthCommand
 
     seq = DepthCommand(kind="sequence", steps=((5.0, 2.0), (10.0, -1.0)))
     assert [seq(t) for t in (0, 5, 9.9, 10)] == [0.0, 2.0, 2.0, -1.0]
@@ -118,8 +118,8 @@ def test_pitch_moment_disturbance_acts_like_the_stern_plane():
 
 
 def test_interrupted_run_still_leaves_a_valid_recording(tmp_path, monkeypatch):
-    from auv_sim.closed_loop import RunInterrupted
-    from auv_sim.linear_plant import LinearPlant
+    from auv_sim.experiments.closed_loop import RunInterrupted
+    from auv_sim.vehicle.linear_plant import LinearPlant
 
     step = LinearPlant.step
 

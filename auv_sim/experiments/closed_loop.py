@@ -11,7 +11,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .plant import PlantDiverged
+from ..vehicle.linear import zoh
+from ..vehicle.plant import PlantDiverged
 from .signals import DepthCommand, Disturbances
 
 SIGNALS = ("t", "x", "y", "z", "phi", "theta", "psi", "u", "w", "q", "fin_cmd", "fin", "controller_cmd",
@@ -51,7 +52,7 @@ class RunResult:
 
 
 def _quat(s) -> tuple[float, float, float, float]:
-    from .plant import euler_to_quat
+    from ..vehicle.plant import euler_to_quat
 
     return tuple(euler_to_quat(s.phi, s.theta, s.psi))
 
@@ -62,8 +63,6 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
                     max_depth_excursion_m: float = 100.0, progress=None) -> RunResult:
     """Run ``controller`` on ``plant`` for ``duration_s`` (s) from ``plant.reset(depth_m=start_depth_m,
     **initial)``. ``reference`` (a ReferenceModel) gives the depth_ref signal used by the metrics."""
-    from controllers.reference_model import zoh
-
     dt = plant.timestep_s
     ratio = controller.period_s / dt
     n_sub = int(round(ratio))
@@ -132,7 +131,7 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
 
 
 def _fin_moment(plant) -> float:
-    from .linear import depth_plane_derivatives
+    from ..vehicle.linear import depth_plane_derivatives
 
     return depth_plane_derivatives(plant.coefficients)["M_ds"]
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.linalg import expm
 
 from .coefficients import CoefficientSet, resolve
 
@@ -38,6 +39,16 @@ class LinearModel:
 
     def eigenvalues(self) -> np.ndarray:
         return np.linalg.eigvals(self.A)
+
+
+def zoh(a: np.ndarray, b: np.ndarray, period_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact zero-order-hold (Phi, Gamma) of x_dot = a x + b u: the same block-matrix exponential as
+    scipy.signal.cont2discrete(method="zoh") (tested equal), without scipy.signal's 0.5 s import."""
+    n, m = a.shape[0], b.shape[1]
+    big = np.zeros((n + m, n + m))
+    big[:n, :n], big[:n, n:] = a, b
+    e = expm(big * period_s)
+    return e[:n, :n], e[:n, n:]
 
 
 def depth_plane_derivatives(cs: CoefficientSet) -> dict[str, float]:

@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 import rerun as rr
 
-from .plant import MODEL_PATH, STERN_PLANES
+from ..vehicle.plant import MODEL_PATH, STERN_PLANES
 
 TIMELINE = "sim_time"
 

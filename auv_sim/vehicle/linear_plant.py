@@ -11,7 +11,7 @@ import math
 import numpy as np
 
 from .actuator import FinActuator, FinConfig
-from .linear import LinearModel
+from .linear import LinearModel, zoh
 from .plant import PlantDiverged, VehicleState
 
 
@@ -19,8 +19,6 @@ class LinearPlant:
     """x_dot = A x + B delta_s + E [Z_d, M_d] for x = [w, q, z, theta]."""
 
     def __init__(self, model: LinearModel, *, timestep_s: float = 0.01, fin: FinConfig | None = None):
-        from controllers.reference_model import zoh
-
         if not (timestep_s > 0 and math.isfinite(timestep_s)):
             raise ValueError(f"timestep_s must be positive, got {timestep_s!r}")
         self.model = model

@@ -8,14 +8,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
-from .coefficients import CoefficientError, resolve
+from ..vehicle.coefficients import CoefficientError, resolve
 from .signals import DepthCommand, Disturbances
-from .tomldata import read_named
+from ..common.errors import InputError
+from ..common.tomldata import read_named
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
 
 
-class ScenarioError(ValueError):
+class ScenarioError(InputError):
     """A scenario file is malformed; the message names the file, the table and the key."""
 
 

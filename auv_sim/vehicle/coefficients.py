@@ -14,13 +14,14 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Mapping
 
-from .tomldata import read_named
+from ..common.errors import InputError
+from ..common.tomldata import read_named
 
 DATA_DIR = Path(__file__).with_name("coefficients")
 DEFAULT_SET = "prestero-appb"
 
 
-class CoefficientError(ValueError):
+class CoefficientError(InputError):
     """A coefficient file or request is malformed; the message names the field and the file."""
 
 

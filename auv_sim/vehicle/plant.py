@@ -17,12 +17,13 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from .. import models
 from . import passive
 from .actuator import FinActuator, FinConfig
 from .coefficients import CoefficientSet, resolve
 from .hydrodynamics import Effects, Hydrodynamics, cross
 
-MODEL_PATH = Path(__file__).resolve().parents[1] / "models" / "remus100.xml"
+MODEL_PATH = Path(models.__file__).with_name("remus100.xml")  # models/ installs as auv_sim.models
 STERN_PLANES = ("stern_plane_starboard", "stern_plane_port")
 RUDDERS = ("rudder_top", "rudder_bottom")
 

@@ -9,8 +9,9 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from . import linear, metrics
-from .actuator import FinConfig
+from ..vehicle import linear
+from . import metrics
+from ..vehicle.actuator import FinConfig
 from .closed_loop import ClosedLoopDiverged, RunInterrupted, RunResult, run_closed_loop
 from .scenario import Scenario, load, plant_coefficients
 
@@ -40,11 +41,11 @@ def build_plant(sc: Scenario):
     fin = FinConfig(limit_rad=lim, time_constant_s=sc.plant["fin_time_constant_s"],
                     rate_limit_rad_s=math.radians(rate) if rate else None)
     if sc.plant["kind"] == "linear":
-        from .linear_plant import LinearPlant
+        from ..vehicle.linear_plant import LinearPlant
 
         return LinearPlant(linear.from_coefficients(cs), timestep_s=sc.physics_timestep_s, fin=fin), {}
-    from .plant import RemusPlant
-    from .trim import level_trim
+    from ..vehicle.plant import RemusPlant
+    from ..vehicle.trim import level_trim
 
     plant = RemusPlant(cs, timestep_s=sc.physics_timestep_s, fin=fin,
                        current_ned_mps=sc.disturbance.current_ned_mps)

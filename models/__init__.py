@@ -1,0 +1,1 @@
+"""The vehicle models (MJCF and meshes), installed as the package ``auv_sim.models``."""
