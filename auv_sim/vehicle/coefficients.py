@@ -14,6 +14,8 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import Mapping
 
+import numpy as np
+
 from ..common.errors import InputError
 from ..common.tomldata import read_named
 
@@ -84,6 +86,15 @@ GROUPS: Mapping[str, Mapping[str, tuple[str, ...]]] = MappingProxyType({
 })
 
 
+# The stern-plane limit this project accepts, in degrees. Prestero's fin lift is linear in the fin
+# angle, which holds only well below stall; 30 deg is about twice REMUS's 13.6 deg travel (Prestero
+# 2001 Table 2.2). The paper's 1.68 s rise needs 83-207 deg (docs/controllers.md): refused.
+FIN_LIMIT_RANGE_DEG = (0.0, 30.0)
+# Damping coefficients: each opposes its own motion, so it must be <= 0 (c * nu |nu| or c * nu).
+DAMPING = {"nonlinear": ("X_uu", "Y_vv", "Z_ww", "K_pp", "M_qq", "N_rr"), "linear": ("Z_w", "M_q")}
+POSITIVE = {"nonlinear": ("m", "W", "I_xx", "I_yy", "I_zz", "U"), "linear": ("m", "I_yy", "U")}
+
+
 @dataclass(frozen=True)
 class Coefficient:
     value: float
@@ -101,6 +112,16 @@ class CoefficientSet:
     source: str
     entries: Mapping[str, Coefficient] = field(repr=False)
     path: Path | None = None
+
+    def __post_init__(self) -> None:
+        check_physical(self)
+
+    @property
+    def where(self) -> str:
+        """The file (or, for a set built in code, the set's name) for error messages."""
+        if self.path is None:
+            return f"coefficient set {self.name!r}"
+        return str(self.path) if self.path.stem == self.name else f"{self.path} as {self.name}"
 
     def __getitem__(self, key: str) -> float:
         try:
@@ -121,6 +142,8 @@ class CoefficientSet:
         if group not in groups:
             raise CoefficientError(
                 f"unknown coefficient group {group!r} for a {self.kind} set; known: {', '.join(groups)}")
+        if isinstance(factor, bool) or not isinstance(factor, (int, float)):
+            raise CoefficientError(f"scale factor for group {group!r} must be a number, got {factor!r}")
         if not math.isfinite(factor):
             raise CoefficientError(f"scale factor for group {group!r} must be finite, got {factor!r}")
         entries = dict(self.entries)
@@ -135,18 +158,91 @@ class CoefficientSet:
         entries = dict(self.entries)
         for key, v in values.items():
             if key not in entries:
-                raise CoefficientError(f"coefficient set {self.name!r} has no field {key!r}")
+                raise CoefficientError(f"coefficient set {self.name!r} has no field {key!r}; known: "
+                                       f"{', '.join(entries)}")
             entries[key] = Coefficient(_number(v, key, self.path), entries[key].units, "overridden")
         tag = ",".join(f"{k}={v:g}" for k, v in values.items())
         return CoefficientSet(f"{self.name}[{tag}]", self.kind, self.description, self.source,
                               MappingProxyType(entries), self.path)
 
 
+def rigid_body_mass_matrix(cs: CoefficientSet) -> np.ndarray:
+    """M_RB about the body origin (the CB): [[m I, -m S(r_g)], [m S(r_g), I_o]] (Fossen 2011, eq. 3.44),
+    with the inertia I_o = diag(I_xx, I_yy, I_zz) given about the CB (Prestero 2001 Table 2.6)."""
+    m = cs["m"]
+    x, y, z = cs["x_g"], cs["y_g"], cs["z_g"]
+    skew = np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])
+    out = np.zeros((6, 6))
+    out[:3, :3] = m * np.eye(3)
+    out[:3, 3:], out[3:, :3] = -m * skew, m * skew
+    out[3:, 3:] = np.diag([cs["I_xx"], cs["I_yy"], cs["I_zz"]])
+    return out
+
+
+# M_A entries (row, col) -> coefficient name, body axes [u v w p q r]; M_A = -derivative.
+ADDED_MASS_ENTRIES = {
+    (0, 0): "X_udot", (1, 1): "Y_vdot", (1, 5): "Y_rdot", (2, 2): "Z_wdot", (2, 4): "Z_qdot",
+    (3, 3): "K_pdot", (4, 2): "M_wdot", (4, 4): "M_qdot", (5, 1): "N_vdot", (5, 5): "N_rdot",
+}
+
+
+def added_mass_matrix(cs: CoefficientSet) -> np.ndarray:
+    """The 6x6 added-mass matrix M_A (body frame, about the CB), checked symmetric and positive
+    semi-definite; the error names the fields and the file."""
+    ma = np.zeros((6, 6))
+    for (i, j), name in ADDED_MASS_ENTRIES.items():
+        ma[i, j] = -cs[name]
+    for a, b in (("Z_qdot", "M_wdot"), ("Y_rdot", "N_vdot")):
+        if not math.isclose(cs[a], cs[b], rel_tol=1e-9, abs_tol=1e-12):
+            raise CoefficientError(f"{cs.where}: added-mass matrix is not symmetric: {a} = {cs[a]:g} "
+                                   f"but {b} = {cs[b]:g} (they must be equal)")
+    ev = np.linalg.eigvalsh(ma)
+    if ev.min() < -1e-12 * max(1.0, abs(ev).max()):
+        raise CoefficientError(f"{cs.where}: added-mass matrix from X_udot ... N_rdot is not positive "
+                               f"semi-definite (smallest eigenvalue {ev.min():.4g}): an added-mass "
+                               "derivative has the wrong sign")
+    return ma
+
+
+def check_physical(cs: CoefficientSet) -> None:
+    """Refuse physically impossible sets: non-positive mass, weight, inertia or speed, negative
+    buoyancy, damping of the wrong sign, a fin limit outside FIN_LIMIT_RANGE_DEG, and a mass matrix
+    that is singular or not positive definite. The error names the file and the field."""
+    if cs.kind not in POSITIVE:
+        return
+    where = cs.where
+    for key in POSITIVE[cs.kind]:
+        if not cs[key] > 0:
+            raise CoefficientError(f"{where}: field {key!r} = {cs[key]:g} must be > 0")
+    if cs.kind == "nonlinear" and cs["B"] < 0:
+        raise CoefficientError(f"{where}: field 'B' = {cs['B']:g} must be >= 0 (buoyancy in N)")
+    lo, hi = FIN_LIMIT_RANGE_DEG
+    if not lo < cs["fin_limit"] <= hi:
+        raise CoefficientError(f"{where}: field 'fin_limit' = {cs['fin_limit']:g} deg is outside the "
+                               f"accepted range ({lo:g}, {hi:g}] deg")
+    for key in DAMPING[cs.kind]:
+        if cs[key] > 0:
+            raise CoefficientError(f"{where}: field {key!r} = {cs[key]:g} must be <= 0: damping opposes "
+                                   "motion, a positive value feeds energy in")
+    if cs.kind == "nonlinear":
+        total = rigid_body_mass_matrix(cs) + added_mass_matrix(cs)
+        label = "M_RB + M_A (m, CG, I_xx ... I_zz and the added-mass fields)"
+    else:
+        m, xg = cs["m"], cs["x_g"]
+        total = np.array([[m - cs["Z_wdot"], -(m * xg + cs["Z_qdot"])],
+                          [-(m * xg + cs["M_wdot"]), cs["I_yy"] - cs["M_qdot"]]])
+        label = "eq. (4)'s [[m - Z_wdot, -(m x_g + Z_qdot)], [-(m x_g + M_wdot), I_yy - M_qdot]]"
+    ev = np.linalg.eigvalsh(0.5 * (total + total.T))
+    if ev.min() <= 1e-9 * abs(ev).max() or abs(np.linalg.det(total)) < 1e-12:
+        raise CoefficientError(f"{where}: the mass matrix {label} is singular or not positive definite "
+                               f"(smallest eigenvalue {ev.min():.4g})")
+
+
 def _number(v: object, key: str, path: Path | None) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise CoefficientError(f"{path}: field {key!r}: value must be a number, got {v!r}")
+        raise CoefficientError(f"{path}: [values] field {key!r}: value must be a number, got {v!r}")
     if not math.isfinite(float(v)):
-        raise CoefficientError(f"{path}: field {key!r}: value must be finite, got {v!r}")
+        raise CoefficientError(f"{path}: [values] field {key!r}: value must be finite, got {v!r}")
     return float(v)
 
 
@@ -163,9 +259,16 @@ def load(name_or_path: str | Path = DEFAULT_SET) -> CoefficientSet:
 
 def parse(doc: Mapping, path: Path | None = None) -> CoefficientSet:
     """Validate a decoded coefficient document; every error names the field and the file."""
+    unknown = sorted(set(doc) - {"set", "values"})
+    if unknown:
+        raise CoefficientError(f"{path}: unknown table(s) {', '.join(unknown)}; known: set, values")
     head = doc.get("set")
     if not isinstance(head, Mapping):
         raise CoefficientError(f"{path}: missing [set] table")
+    bad = sorted(set(head) - {"name", "kind", "description", "source"})
+    if bad:
+        raise CoefficientError(f"{path}: [set] unknown key(s) {', '.join(bad)}; known: name, kind, "
+                               "description, source")
     for key in ("name", "kind", "description", "source"):
         if not isinstance(head.get(key), str):
             raise CoefficientError(f"{path}: [set] field {key!r} missing or not a string")
@@ -178,10 +281,10 @@ def parse(doc: Mapping, path: Path | None = None) -> CoefficientSet:
         raise CoefficientError(f"{path}: missing [values] table")
     unknown = sorted(set(values) - set(schema))
     if unknown:
-        raise CoefficientError(f"{path}: unknown field(s) for a {kind} set: {', '.join(unknown)}")
+        raise CoefficientError(f"{path}: [values] unknown field(s) for a {kind} set: {', '.join(unknown)}")
     missing = [k for k in schema if k not in values]
     if missing:
-        raise CoefficientError(f"{path}: missing field(s): {', '.join(missing)}")
+        raise CoefficientError(f"{path}: [values] missing field(s): {', '.join(missing)}")
     entries = {}
     for key, units in schema.items():
         entry = values[key]

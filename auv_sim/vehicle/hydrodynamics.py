@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .coefficients import CoefficientError, CoefficientSet
+from .coefficients import CoefficientError, CoefficientSet, added_mass_matrix
 
 U, V, W, P, Q, R = range(6)
 _VAR = {"u": U, "v": V, "w": W, "p": P, "q": Q, "r": R}
@@ -39,13 +39,6 @@ DRAG_TERMS = {
 # Fin lift: name -> fin ("s" stern plane, "r" rudder); the term is c * u^2 * delta.
 FIN_TERMS = {"Z_uuds": "s", "M_uuds": "s", "Y_uudr": "r", "N_uudr": "r"}
 
-# M_A entries: (row, col) -> coefficient name; M_A = -derivative.
-_ADDED_MASS_ENTRIES = {
-    (U, U): "X_udot", (V, V): "Y_vdot", (V, R): "Y_rdot", (W, W): "Z_wdot", (W, Q): "Z_qdot",
-    (P, P): "K_pdot", (Q, W): "M_wdot", (Q, Q): "M_qdot", (R, V): "N_vdot", (R, R): "N_rdot",
-}
-
-
 @dataclass(frozen=True)
 class Effects:
     """Switches for each physical effect; all on is Prestero's full model."""
@@ -57,19 +50,6 @@ class Effects:
     fins: bool = True
     propulsion: bool = True
     restoring: bool = True            # weight at the CG and buoyancy at the CB
-
-
-def added_mass_matrix(cs: CoefficientSet) -> np.ndarray:
-    """The 6x6 added-mass matrix M_A (positive definite, body frame, about the CB)."""
-    ma = np.zeros((6, 6))
-    for (i, j), name in _ADDED_MASS_ENTRIES.items():
-        ma[i, j] = -cs[name]
-    if not np.allclose(ma, ma.T, rtol=1e-9, atol=1e-12):
-        raise CoefficientError(
-            f"{cs.name}: added-mass matrix is not symmetric (need Z_qdot = M_wdot, Y_rdot = N_vdot)")
-    if np.linalg.eigvalsh(ma).min() < 0:
-        raise CoefficientError(f"{cs.name}: added-mass matrix is not positive semi-definite")
-    return ma
 
 
 def cross(a, b) -> np.ndarray:

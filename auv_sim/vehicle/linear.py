@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm
 
-from .coefficients import CoefficientSet, resolve
+from .coefficients import CoefficientError, CoefficientSet, resolve
 
 STATE_NAMES = ("w", "q", "z", "theta")
 STATE_UNITS = ("m/s", "rad/s", "m", "rad")
@@ -106,8 +106,23 @@ def from_coefficients(spec: "str | CoefficientSet" = "prestero-appb", *, surge_c
     d = depth_plane_derivatives(cs)
     if cs.kind == "linear" or not surge_coupling:
         a, b = eq4(d)
-        return LinearModel(a, b, d["U"], f"eq4({cs.name})", cs, _eq4_forcing(d))
-    return _with_surge(cs, d)
+        model = LinearModel(a, b, d["U"], f"eq4({cs.name})", cs, _eq4_forcing(d))
+    else:
+        model = _with_surge(cs, d)
+    check_controllable(model)
+    return model
+
+
+def check_controllable(model: LinearModel) -> None:
+    """Refuse a depth-plane model that the stern plane cannot steer (controllability rank < 4)."""
+    a, b = model.A, model.B
+    ctrb = np.hstack([np.linalg.matrix_power(a, i) @ b for i in range(4)])
+    sv = np.linalg.svd(ctrb, compute_uv=False)
+    rank = int(np.sum(sv > 1e-9 * max(sv.max(), 1e-300)))
+    if rank < 4:
+        where = model.coefficients.where if model.coefficients is not None else model.source
+        raise CoefficientError(f"{where}: the stern plane cannot control the linear model {model.source} "
+                               f"(controllability rank {rank} of 4; are the fin derivatives zero?)")
 
 
 def _with_surge(cs: CoefficientSet, d: dict[str, float]) -> LinearModel:
