@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import importlib
 
-__version__ = "0.2.0"
+from .common.version import VERSION as __version__
 
 _API = {
     # vehicle

@@ -1,48 +1,191 @@
-"""The ``auv-sim`` command line: run scenarios and the paper's study, open-loop runs, listings."""
+"""The ``auv-sim`` command line: run scenarios and the paper's study, open-loop runs, listings.
+
+Exit status: 0 done; 1 the run diverged or left its envelope; 2 bad input (one line on stderr
+naming the file, key or option and the value); 130 / 143 interrupted by SIGINT / SIGTERM (the run
+stops between two steps and what it computed is written).
+"""
 
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 from pathlib import Path
 
+from .common.version import VERSION as __version__
+from .common.errors import InputError
+from .common.interrupts import Interrupted, deferred_signals
+
 EPILOG = """examples:
   auv-sim run mrac-step                 closed-loop MRAC, 2 m step, nonlinear plant (recording on)
+  auv-sim run pid-step --set controller.settings.kp=0.5 --seed 3 --duration 60
   auv-sim run scenarios/my.toml --no-record
-  auv-sim study paper                   the paper's 3 cases x 4 controllers x 2 plants
+  auv-sim study paper                   the paper's 3 cases x 4 controllers x 2 plants (resumable)
   auv-sim list                          scenarios, coefficient sets, controllers
   auv-sim design --rise 1.68            the paper's specification: infeasible, and what is feasible
-  auv-sim openloop --schedule 0:0 2:-4 4:0 --duration 10 --out runs/openloop.csv
+  auv-sim openloop --trim --schedule 0:0 2:-4 4:0 --duration 10 --out runs/openloop.csv
 
 Sign convention: SNAME (z down = depth, theta bow-up, stern plane > 0 dives). SI units, radians,
-except where an option says degrees."""
+except where an option says degrees. Exit status: 0 ok, 1 run failed, 2 bad input, 130/143 interrupted."""
 
 
-def _cmd_openloop(args: argparse.Namespace) -> int:
-    import math
+class Parser(argparse.ArgumentParser):
+    """argparse with one-line errors: 'auv-sim: error: ...' and exit status 2, no usage dump."""
 
-    from .vehicle.actuator import FinConfig
-    from .vehicle.coefficients import resolve
-    from .vehicle.openloop import parse_schedule, run_openloop
-    from .vehicle.plant import RemusPlant
+    def error(self, message: str):
+        self.exit(2, f"auv-sim: error: {self.prog}: {message} (see {self.prog} --help)\n")
 
-    scale = {args.scale_group: args.scale} if args.scale is not None else None
-    cs = resolve(args.set, scale)
-    fin = FinConfig(limit_rad=cs.fin_limit_rad, time_constant_s=args.fin_tau)
-    with RemusPlant(cs, timestep_s=args.timestep, fin=fin) as plant:
-        hist = run_openloop(plant, parse_schedule(args.schedule), args.duration,
-                            depth_m=args.depth, u_mps=args.speed)
-    path = hist.to_csv(args.out)
-    print(f"wrote {path} ({len(hist.t)} rows; columns t,x,z,theta,u,w,q,fin_cmd,fin; SI, rad)")
-    print(f"final: depth {hist.z[-1]:.3f} m, pitch {math.degrees(hist.theta[-1]):.2f} deg, "
-          f"u {hist.u[-1]:.3f} m/s")
+
+def _number(kind: str):
+    """An argparse type: a finite float that is positive, >= 0, or any ('finite')."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        ok = math.isfinite(v) and (kind == "finite" or (v > 0 if kind == "positive" else v >= 0))
+        if not ok:
+            want = {"positive": "a positive", "nonnegative": "a non-negative", "finite": "a finite"}[kind]
+            raise argparse.ArgumentTypeError(f"expected {want} number, got {text!r}")
+        return v
+    parse.__name__ = f"{kind} number"
+    return parse
+
+
+def _count(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a non-negative integer, got {text!r}")
+    return v
+
+
+positive, nonnegative, finite = _number("positive"), _number("nonnegative"), _number("finite")
+
+
+def parse_set(items: list[str]) -> dict:
+    """``["controller.settings.alpha=1", ...]`` as nested tables; values are TOML (strings may go bare)."""
+    import tomllib
+
+    out: dict = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        parts = key.strip().split(".")
+        if not sep or len(parts) < 2 or not all(parts):
+            raise InputError(f"--set {item!r}: expected TABLE.KEY=VALUE, e.g. controller.settings.alpha=1")
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text  # a bare word such as pid or nonlinear
+        node = out
+        for p in parts[:-1]:
+            node = node.setdefault(p, {})
+            if not isinstance(node, dict):
+                raise InputError(f"--set {item!r}: {p} is set both as a value and as a table")
+        node[parts[-1]] = value
+    return out
+
+
+def _cmd_run(args) -> int:
+    from .common.atomic import output_folder
+    from .experiments.closed_loop import RunInterrupted
+    from .experiments.experiment import EXIT_RUN_FAILED, format_metrics_table, run_scenario
+    from .experiments.outputs import OutputSet, run_record, write_csv, write_json
+    from .experiments.scenario import ScenarioError, load, merged
+
+    sc = load(args.scenario)
+    changes = parse_set(args.set or [])
+    if args.seed is not None:
+        changes = merged(changes, {"scenario": {"seed": args.seed}})
+    if args.duration is not None:
+        changes = merged(changes, {"scenario": {"duration_s": args.duration}})
+    if changes:
+        try:
+            sc = sc.with_changes(**changes)
+        except ScenarioError as e:
+            raise InputError(f"{e} (after --set/--seed/--duration)") from None
+    out = output_folder(args.out, "--out")
+    files = OutputSet(out, sc.name)
+    rc = 0
+    try:
+        try:
+            exp = run_scenario(sc, record_path=None if args.no_record else files.path(".rrd"), progress=True)
+        except RunInterrupted as e:
+            exp, rc = e.experiment, e.exit_status
+        write_json(files.path(".json"), run_record(exp, changes))
+        if args.csv:
+            write_csv(files.path(".csv"), exp.result)
+        written = files.commit()
+    except BaseException:
+        files.discard()
+        raise
+    print(f"scenario {sc.name}: {sc.controller['name']} on the {sc.plant['kind']} plant "
+          f"({exp.result.meta['coefficients']}), designed on {exp.result.meta['design']}; "
+          f"{exp.result['t'][-1]:g} of {sc.duration_s:g} s simulated in {exp.seconds:.1f} s")
+    print(format_metrics_table([(sc.name, exp.metrics, exp.error)]))
+    print("wrote " + ", ".join(str(p) for p in written) + ("" if args.no_record else
+                                                          f"  (replay: rerun {files.final('.rrd')})"))
+    if rc:
+        print(f"auv-sim: interrupted at t = {exp.result['t'][-1]:.2f} s; the partial run is in the files above",
+              file=sys.stderr)
+        return rc
+    if exp.status != "ok":
+        print(f"auv-sim: run failed: {exp.error}", file=sys.stderr)
+        return EXIT_RUN_FAILED
     return 0
 
 
-def _cmd_list(args: argparse.Namespace) -> int:
-    from .vehicle import coefficients
-    from .experiments.scenario import available_scenarios
+def _cmd_openloop(args) -> int:
+    from .common.atomic import output_file
+    from .experiments.experiment import EXIT_RUN_FAILED
+    from .vehicle.actuator import FinConfig
+    from .vehicle.coefficients import resolve
+    from .vehicle.openloop import parse_schedule, run_openloop
+    from .vehicle.plant import PlantDiverged, RemusPlant
+    from .vehicle.trim import level_trim
+
+    schedule = parse_schedule(args.schedule)
+    late = [f"{t:g}" for t, _ in schedule if t >= args.duration]
+    if late:
+        raise InputError(f"--schedule: entries at t = {', '.join(late)} s come after the run's end "
+                         f"(--duration {args.duration:g})")
+    out = output_file(args.out, "--out")
+    scale = {args.scale_group: args.scale} if args.scale is not None else None
+    cs = resolve(args.set, scale)
+    fin = FinConfig(limit_rad=cs.fin_limit_rad, time_constant_s=args.fin_tau)
+    initial = {"depth_m": args.depth, "u_mps": args.speed}
+    if args.trim:
+        t = level_trim(cs)
+        initial.update(u_mps=t.u_mps if args.speed is None else args.speed, w_mps=t.w_mps,
+                       theta_rad=t.theta_rad, phi_rad=t.phi_rad,
+                       fin_rad=max(-cs.fin_limit_rad, min(cs.fin_limit_rad, t.fin_rad)))
+        if not any(t_s == 0 for t_s, _ in schedule):  # hold the trim fin until the schedule says otherwise
+            schedule = [(0.0, initial["fin_rad"])] + schedule
+    rc, note = 0, ""
+    with RemusPlant(cs, timestep_s=args.timestep, fin=fin) as plant:
+        try:
+            hist = run_openloop(plant, schedule, args.duration, **initial)
+        except PlantDiverged as e:
+            hist, rc, note = e.partial, EXIT_RUN_FAILED, f"run failed: diverged: {e}"
+        except KeyboardInterrupt as e:
+            hist, rc = e.partial, getattr(e, "exit_status", 130)
+            note = f"interrupted at t = {hist.t[-1]:.2f} s"
+    path = hist.to_csv(out)
+    print(f"wrote {path} ({len(hist.t)} rows; columns t_s,x_m,z_m,theta_rad,u_mps,w_mps,q_rad_s,fin_cmd_rad,"
+          f"fin_rad; z_m is NED depth)")
+    print(f"final: depth {hist.z[-1]:.3f} m, pitch {math.degrees(hist.theta[-1]):.2f} deg, u {hist.u[-1]:.3f} m/s")
+    if note:
+        print(f"auv-sim: {note}; the CSV holds the rows before it", file=sys.stderr)
+    return rc
+
+
+def _cmd_list(args) -> int:
     from controllers import available_controllers
+
+    from .experiments.scenario import available_scenarios
+    from .vehicle import coefficients
 
     print("scenarios:        " + ", ".join(available_scenarios()))
     print("coefficient sets: " + ", ".join(
@@ -53,8 +196,7 @@ def _cmd_list(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_design(args: argparse.Namespace) -> int:
-    import math
+def _cmd_design(args) -> int:
     import warnings
 
     import numpy as np
@@ -63,6 +205,10 @@ def _cmd_design(args: argparse.Namespace) -> int:
 
     from .vehicle import linear
 
+    if args.rise is not None and args.settling is not None:
+        raise InputError("design: give --rise or --settling, not both")
+    if args.pitch_limit > 90:
+        raise InputError(f"design: --pitch-limit {args.pitch_limit:g}: must be <= 90 deg")
     model = linear.from_coefficients(args.set)
     fin = math.radians(args.fin_limit) if args.fin_limit else model.fin_limit_rad
     rows = []
@@ -86,22 +232,17 @@ def _cmd_design(args: argparse.Namespace) -> int:
     return 0
 
 
-def _cmd_run(args: argparse.Namespace) -> int:
-    from .experiments.experiment import run_scenario_cli
-
-    return run_scenario_cli(args)
-
-
-def _cmd_study(args: argparse.Namespace) -> int:
+def _cmd_study(args) -> int:
     from .experiments.study import run_study_cli
 
     return run_study_cli(args)
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="auv-sim", description="REMUS depth-control testbed on MuJoCo.",
-                                 epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
-    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    ap = Parser(prog="auv-sim", description="REMUS depth-control testbed on MuJoCo.",
+                epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--version", action="version", version=f"auv-sim {__version__}")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=Parser)
 
     r = sub.add_parser("run", help="run one closed-loop scenario, print its metrics, write a recording")
     r.add_argument("scenario", nargs="?", default="mrac-step",
@@ -109,6 +250,11 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", type=Path, default=Path("runs"), help="output folder (default: runs/)")
     r.add_argument("--no-record", action="store_true", help="do not write a Rerun .rrd recording")
     r.add_argument("--csv", action="store_true", help="also write the time history as CSV")
+    r.add_argument("--set", action="append", metavar="TABLE.KEY=VALUE",
+                   help="change a scenario key without editing the file (repeatable), e.g. "
+                        "controller.settings.alpha=1")
+    r.add_argument("--seed", type=_count, default=None, help="the scenario's seed")
+    r.add_argument("--duration", type=positive, default=None, help="the run's duration in s")
     r.set_defaults(func=_cmd_run)
 
     s = sub.add_parser("study", help="run a study (the paper's: 3 cases x 4 controllers x 2 plants)")
@@ -119,16 +265,17 @@ def build_parser() -> argparse.ArgumentParser:
                    help="comma list of linear, nonlinear (neutral ballast), nonlinear-buoyant (B = 308 N)")
     s.add_argument("--controllers", default="mrac,nn-mrac,nn-mrac-offline,pid,lqr",
                    help="comma list; each X runs with the settings of scenario X-step")
+    s.add_argument("--force", action="store_true", help="rerun every run, not only the missing ones")
     s.set_defaults(func=_cmd_study)
 
     d = sub.add_parser("design", help="design a reference model from specifications and show its figures")
     d.add_argument("--set", default="prestero-table-9.3", help="coefficient set of the design model")
-    d.add_argument("--step", type=float, default=2.0, help="design step in m (default 2)")
-    d.add_argument("--overshoot", type=float, default=2.46, help="overshoot target in %% (default 2.46)")
-    d.add_argument("--rise", type=float, default=None, help="10-90 %% rise-time target in s")
-    d.add_argument("--settling", type=float, default=None, help="2 %% settling-time target in s")
-    d.add_argument("--fin-limit", type=float, default=None, help="fin limit in deg (default: the set's)")
-    d.add_argument("--pitch-limit", type=float, default=30.0, help="pitch limit in deg (default 30)")
+    d.add_argument("--step", type=positive, default=2.0, help="design step in m (default 2)")
+    d.add_argument("--overshoot", type=positive, default=2.46, help="overshoot target in %% (default 2.46)")
+    d.add_argument("--rise", type=positive, default=None, help="10-90 %% rise-time target in s")
+    d.add_argument("--settling", type=positive, default=None, help="2 %% settling-time target in s")
+    d.add_argument("--fin-limit", type=positive, default=None, help="fin limit in deg (default: the set's)")
+    d.add_argument("--pitch-limit", type=positive, default=30.0, help="pitch limit in deg (default 30)")
     d.set_defaults(func=_cmd_design)
 
     ls = sub.add_parser("list", help="list scenarios, coefficient sets and controllers")
@@ -137,28 +284,42 @@ def build_parser() -> argparse.ArgumentParser:
     o = sub.add_parser("openloop", help="run the plant under a stern-plane schedule and write a CSV")
     o.add_argument("--schedule", nargs="+", default=["0:0"], metavar="TIME:DEG",
                    help="piecewise-constant stern plane, TIME_S:DEGREES pairs, e.g. 0:0 2:-4 4:0")
-    o.add_argument("--duration", type=float, default=10.0, help="seconds (default 10)")
+    o.add_argument("--duration", type=positive, default=10.0, help="seconds (default 10)")
     o.add_argument("--set", default="prestero-appb", help="coefficient set name or TOML path")
-    o.add_argument("--scale", type=float, default=None, help="scale factor for --scale-group (e.g. 1.3)")
+    o.add_argument("--scale", type=finite, default=None, help="scale factor for --scale-group (e.g. 1.3)")
     o.add_argument("--scale-group", default="hydrodynamic", help="coefficient group to scale")
-    o.add_argument("--timestep", type=float, default=0.01, help="physics timestep in s (default 0.01)")
-    o.add_argument("--fin-tau", type=float, default=0.1, help="fin lag time constant in s (default 0.1)")
-    o.add_argument("--depth", type=float, default=0.0, help="initial depth in m")
-    o.add_argument("--speed", type=float, default=None, help="initial surge speed in m/s (default U)")
+    o.add_argument("--timestep", type=positive, default=0.01, help="physics timestep in s (default 0.01)")
+    o.add_argument("--fin-tau", type=nonnegative, default=0.1, help="fin lag time constant in s (default 0.1)")
+    o.add_argument("--depth", type=finite, default=0.0, help="initial depth in m")
+    o.add_argument("--speed", type=finite, default=None, help="initial surge speed in m/s (default U)")
+    o.add_argument("--trim", action="store_true",
+                   help="start in level-flight trim (speed, pitch, roll, fin) and hold its fin until the schedule")
     o.add_argument("--out", type=Path, default=Path("runs/openloop.csv"), help="CSV path")
     o.set_defaults(func=_cmd_openloop)
     return ap
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    """Run one command; bad input is one line on stderr and status 2, an interrupt 128 + signal."""
+    from .experiments.closed_loop import RunInterrupted
+
     try:
-        return args.func(args)
+        with deferred_signals():
+            args = build_parser().parse_args(argv)
+            if getattr(args, "timestep", None) is not None and args.timestep > 0.1:
+                raise InputError(f"openloop: --timestep {args.timestep:g}: must be <= 0.1 s")
+            return args.func(args)
+    except (Interrupted, RunInterrupted) as e:
+        print(f"auv-sim: {e}", file=sys.stderr)
+        return e.exit_status
     except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
+        print("auv-sim: interrupted", file=sys.stderr)
         return 130
-    except (ValueError, RuntimeError, FileNotFoundError) as e:
+    except InputError as e:
         print(f"auv-sim: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f"auv-sim: error: {e.filename or ''}: {e.strerror or e}", file=sys.stderr)
         return 2
 
 

@@ -30,13 +30,46 @@ class SettingsError(InputError):
     """Controller settings are malformed; the message names the controller and the setting."""
 
 
+_WORDS = {"float": "a finite number", "int": "an integer", "str": "a string", "bool": "true or false",
+          "dict": "a table", "list": "a list", "None": "left out"}
+
+
+def _matches(value, hint: str) -> bool:
+    """Whether ``value`` fits a settings annotation such as ``float``, ``int``, ``str | None``."""
+    options = [h.strip() for h in hint.split("|")]
+    for h in options:
+        if h == "None" and value is None:
+            return True
+        if h == "bool" and isinstance(value, bool):
+            return True
+        if isinstance(value, bool):
+            continue  # True is an int to Python, never a number here
+        if h == "float" and isinstance(value, (int, float)) and math.isfinite(value):
+            return True
+        if (h == "int" and isinstance(value, int)) or (h == "str" and isinstance(value, str)):
+            return True
+        if h == "dict" and isinstance(value, Mapping):
+            return True
+        if h == "list" and isinstance(value, (list, tuple)):
+            return True
+        if h in ("object", "Any"):
+            return True
+    return False
+
+
 def parse_settings(cls: type, name: str, raw: Mapping[str, Any] | None):
-    """Build the settings dataclass ``cls`` from a mapping; unknown keys and bad types are errors."""
+    """Build the settings dataclass ``cls`` from a mapping; unknown keys and values of the wrong type
+    (checked against the field annotations; booleans are never numbers) are errors."""
     raw = dict(raw or {})
     known = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(raw) - set(known))
     if unknown:
         raise SettingsError(f"{name}: unknown setting(s) {', '.join(unknown)}; known: {', '.join(known)}")
+    for key, value in raw.items():
+        hint = known[key].type if isinstance(known[key].type, str) else getattr(known[key].type, "__name__", "")
+        if hint and not _matches(value, hint):
+            want = " or ".join(_WORDS.get(h.strip(), h.strip()) for h in hint.split("|"))
+            raise SettingsError(f"{name}: setting {key!r} must be {want}, got {value!r}")
     try:
         return cls(**raw)
     except TypeError as e:
@@ -45,13 +78,13 @@ def parse_settings(cls: type, name: str, raw: Mapping[str, Any] | None):
 
 def check_positive(name: str, **values: float) -> None:
     for key, v in values.items():
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+        if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
             raise SettingsError(f"{name}: setting {key!r} must be positive and finite, got {v!r}")
 
 
 def check_nonnegative(name: str, **values: float) -> None:
     for key, v in values.items():
-        if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+        if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
             raise SettingsError(f"{name}: setting {key!r} must be >= 0 and finite, got {v!r}")
 
 
@@ -63,7 +96,13 @@ def check_choice(name: str, key: str, value, choices) -> None:
 
 def as_matrix(name: str, key: str, value, n: int) -> np.ndarray:
     """A scalar, a length-n diagonal or an n x n matrix as an n x n array."""
-    a = np.asarray(value, dtype=float)
+    try:
+        if isinstance(value, bool) or any(isinstance(v, bool) for v in np.ravel(np.asarray(value, dtype=object))):
+            raise ValueError
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise SettingsError(f"{name}: setting {key!r} must be a number, {n} numbers or {n}x{n} numbers, "
+                            f"got {value!r}") from None
     if a.ndim == 0:
         a = a * np.eye(n)
     elif a.shape == (n,):

@@ -21,7 +21,7 @@ from scipy.optimize import brentq
 from auv_sim.common.step_response import StepMetrics, step_metrics
 from auv_sim.vehicle.linear import LinearModel, zoh
 
-from .base import SettingsError, check_choice
+from .base import SettingsError, check_choice, parse_settings
 
 # Candidate (rho1, rho2): real poles at -rho omega. Slow real poles keep the initial fin jump K_z u_m
 # small, which is what binds at realistic fin limits (docs/controllers.md shows the trade).
@@ -289,11 +289,14 @@ class ReferenceSettings:
 
 def reference_settings(owner: str, raw) -> ReferenceSettings:
     """Parse the ``reference`` table of a controller's settings."""
+
     if raw is None:
         return ReferenceSettings()
     if not isinstance(raw, dict):
-        raise SettingsError(f"{owner}: setting 'reference' must be a table")
-    try:
-        return ReferenceSettings(**raw)
-    except TypeError as e:
-        raise SettingsError(f"{owner}: reference: {e}") from None
+        raise SettingsError(f"{owner}: setting 'reference' must be a table, got {raw!r}")
+    st = parse_settings(ReferenceSettings, f"{owner}: reference", raw)
+    for key in ("overshoot_pct", "rise_time_s", "settling_time_s", "step_m", "pitch_limit_deg"):
+        v = getattr(st, key)
+        if v is not None and not v > 0:
+            raise SettingsError(f"{owner}: reference {key} must be positive, got {v!r}")
+    return st

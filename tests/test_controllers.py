@@ -140,7 +140,7 @@ def test_registry_lists_all_four():
     ("mrac", {"reference": {"overshoot": 3}}, "reference"),
     ("lqr", {"r": 0.0}, "'r' must be positive"),
     ("nn-mrac", {"mode": "sometimes"}, "mode 'sometimes' unknown"),
-    ("pid", {"omega_pitch": float("nan")}, "'omega_pitch' must be positive"),
+    ("pid", {"omega_pitch": float("nan")}, "'omega_pitch' must be a finite number"),
     ("bang-bang", {}, "unknown controller 'bang-bang'"),
 ])
 def test_bad_settings_are_clear_errors(name, settings, match):

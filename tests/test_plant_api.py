@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from auv_sim.vehicle import passive
-from auv_sim.vehicle.openloop import COLUMNS, parse_schedule, run_openloop
+from auv_sim.vehicle.openloop import CSV_HEADER, parse_schedule, run_openloop
 from auv_sim.vehicle.plant import MODEL_PATH, PlantDiverged, RemusPlant
 
 
@@ -72,14 +72,14 @@ def test_openloop_history_and_csv(tmp_path):
     assert 0 < h.fin[150] < math.radians(5)  # lagging
     path = h.to_csv(tmp_path / "run.csv")
     header, *rows = path.read_text().splitlines()
-    assert header.split(",") == list(COLUMNS) and len(rows) == 301
+    assert header.split(",") == list(CSV_HEADER) and len(rows) == 301
     with RemusPlant() as p:
         h2 = run_openloop(p, lambda t: math.radians(5) if 1 <= t < 2 else 0.0, 3.0, depth_m=10.0)
     np.testing.assert_allclose(h2.z, h.z)
 
 
 def test_bad_schedule_entry():
-    with pytest.raises(ValueError, match="bad schedule entry '2-4'"):
+    with pytest.raises(ValueError, match="bad entry .2-4."):
         parse_schedule(["2-4"])
 
 

@@ -66,7 +66,8 @@ def test_diverging_run_reports_when_and_keeps_its_recording(tmp_path):
                   "plant": {"kind": "linear", "coefficients": "paper-table-1", "design": "prestero-table-9.3"},
                   "controller": {"name": "lqr", "settings": {"fin_limit_deg": 90.0, "q": [0, 0, 30, 1, 1], "r": 0.1}}})
     exp = run_scenario(sc, record_path=tmp_path / "doomed.rrd")
-    assert exp.error.startswith("diverged:") and " at t = " in exp.error
+    assert exp.status == "left-envelope" and exp.error.startswith("left-envelope: pitch beyond")
+    assert " at t = " in exp.error
     assert not exp.result.complete and exp.metrics is None
     assert 0 < len(exp.result["t"]) < 6001
     _verify(exp.recording)
@@ -78,7 +79,7 @@ def test_cli_run_prints_metrics_and_writes_outputs(tmp_path, capsys):
     assert rc == 0
     assert "| mrac-sine-linear |" in out and "settle 2% (s)" in out
     m = json.loads((tmp_path / "mrac-sine-linear.json").read_text())
-    assert math.isfinite(m["settling_time_s"])
+    assert m["status"] == "ok" and m["metrics"]["settled"] and math.isfinite(m["metrics"]["settling_time_s"])
     assert (tmp_path / "mrac-sine-linear.rrd").exists() and (tmp_path / "mrac-sine-linear.csv").exists()
 
 
@@ -89,14 +90,14 @@ def test_cli_list_and_openloop(tmp_path, capsys):
     csv = tmp_path / "o.csv"
     assert main(["openloop", "--schedule", "0:0", "1:-4", "2:0", "--duration", "3", "--out", str(csv)]) == 0
     header = csv.read_text().splitlines()[0]
-    assert header == "t,x,z,theta,u,w,q,fin_cmd,fin"
+    assert header == "t_s,x_m,z_m,theta_rad,u_mps,w_mps,q_rad_s,fin_cmd_rad,fin_rad"
 
 
 def test_cli_bad_input_is_a_clear_error(capsys):
     assert main(["run", "no-such-scenario"]) == 2
     assert "unknown scenario 'no-such-scenario'" in capsys.readouterr().err
     assert main(["openloop", "--schedule", "2-4"]) == 2
-    assert "bad schedule entry" in capsys.readouterr().err
+    assert "--schedule: bad entry" in capsys.readouterr().err
 
 
 def test_command_signals():

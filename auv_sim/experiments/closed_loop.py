@@ -1,7 +1,8 @@
 """The closed loop: a controller at its own fixed rate, zero-order hold, on either plant.
 
-Pure computation: returns a :class:`RunResult`; on divergence or interruption it raises with the
-partial result attached (``err.partial``), so callers can still record what happened.
+Pure computation: returns a :class:`RunResult`; on divergence, on leaving the envelope or on an
+interrupt (SIGINT/SIGTERM, taken between two physics steps) it raises with the partial result of
+every fully logged step attached (``err.partial``), so callers can still record what happened.
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..common.interrupts import deferred_signals, raise_if_interrupted
 from ..vehicle.linear import zoh
 from ..vehicle.plant import PlantDiverged
 from .signals import DepthCommand, Disturbances
@@ -20,17 +22,37 @@ SIGNALS = ("t", "x", "y", "z", "phi", "theta", "psi", "u", "w", "q", "fin_cmd", 
 
 
 class ClosedLoopDiverged(RuntimeError):
-    """The closed loop left its envelope (NaN, |pitch| > 90 deg, depth too far); ``partial`` holds the run."""
+    """The closed loop diverged (a non-finite state, a MuJoCo reset); ``partial`` holds the run."""
+
+    status = "diverged"
 
     def __init__(self, message: str, partial: "RunResult | None" = None):
         super().__init__(message)
         self.partial = partial
 
 
+class LeftEnvelope(ClosedLoopDiverged):
+    """The vehicle left the run's envelope (too far from the commanded depths, or pitched too far)."""
+
+    status = "left-envelope"
+
+
 class RunInterrupted(KeyboardInterrupt):
-    def __init__(self, partial: "RunResult"):
-        super().__init__("interrupted")
+    """SIGINT or SIGTERM stopped the run between two steps; ``partial`` holds every logged step."""
+
+    def __init__(self, partial: "RunResult", exit_status: int = 130, message: str = "interrupted"):
+        super().__init__(message)
         self.partial = partial
+        self.exit_status = exit_status
+
+
+@dataclass(frozen=True)
+class Envelope:
+    """Where a run must stay: within ``max_depth_error_m`` beyond the range of depths commanded so far
+    (the start included), and within +-``max_pitch_rad``. Defaults: 10 m and 60 deg."""
+
+    max_depth_error_m: float = 10.0
+    max_pitch_rad: float = math.radians(60.0)
 
 
 @dataclass
@@ -60,7 +82,7 @@ def _quat(s) -> tuple[float, float, float, float]:
 def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float, *,
                     disturbances: Disturbances = Disturbances(), reference=None,
                     start_depth_m: float = 0.0, initial: dict | None = None,
-                    max_depth_excursion_m: float = 100.0, progress=None) -> RunResult:
+                    envelope: Envelope = Envelope(), progress=None) -> RunResult:
     """Run ``controller`` on ``plant`` for ``duration_s`` (s) from ``plant.reset(depth_m=start_depth_m,
     **initial)``. ``reference`` (a ReferenceModel) gives the depth_ref signal used by the metrics."""
     dt = plant.timestep_s
@@ -79,16 +101,14 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
         phi_r, gam_r = zoh(reference.Am, reference.Bm, dt)
     x_ref = np.zeros(4)
     fin_m = _fin_moment(plant) if disturbances.sine_where == "pitch-moment" else 0.0  # N*m per rad
-    s = plant.reset(depth_m=start_depth_m, **(initial or {}))
-    controller.reset()
-    disturbances.reset()
     u_ctrl = 0.0
-    k = 0
+    logged = 0  # rows fully written
+    cmd_range = [0.0, 0.0]  # lowest and highest depth commanded so far (relative to the start)
 
     def partial(note: str) -> RunResult:
-        m = k + 1
-        return RunResult({key: v[:m] for key, v in rows.items()}, {key: v[:m] for key, v in tele.items()},
-                         quat[:m], controller.fin_limit_rad, start_depth_m, False, note)
+        return RunResult({key: v[:logged] for key, v in rows.items()},
+                         {key: v[:logged] for key, v in tele.items()}, quat[:logged],
+                         controller.fin_limit_rad, start_depth_m, False, note)
 
     def log(i: int, s, cmd: float) -> None:
         r = rows
@@ -104,29 +124,39 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
             tele.setdefault(key, np.full(n + 1, np.nan))[i] = v
 
     try:
-        for k in range(n + 1):
-            t = s.t
-            cmd = command(t)
-            if k % n_sub == 0:
-                x_true = np.array([s.w, s.q, s.z - start_depth_m, s.theta])
-                u_ctrl = controller.step(t, disturbances.measure(x_true, t), cmd)
-            log(k, s, cmd)
-            _check_envelope(s, start_depth_m, max_depth_excursion_m)
-            if k == n:
-                break
-            d = disturbances.sine_rad(t)
-            fin_cmd = u_ctrl + (d if disturbances.sine_where == "fin" else 0.0)
-            if disturbances.sine_where == "pitch-moment":
-                plant.disturbance_body[4] = fin_m * d
-            if reference is not None:
-                x_ref = phi_r @ x_ref + gam_r[:, 0] * cmd
-            s = plant.step(fin_cmd)
-            if progress is not None:
-                progress(1)
+        with deferred_signals():
+            s = plant.reset(depth_m=start_depth_m, **(initial or {}))
+            controller.reset()
+            disturbances.reset()
+            for k in range(n + 1):
+                t = s.t
+                cmd = command(t)
+                if k % n_sub == 0:
+                    x_true = np.array([s.w, s.q, s.z - start_depth_m, s.theta])
+                    u_ctrl = controller.step(t, disturbances.measure(x_true, t), cmd)
+                log(k, s, cmd)
+                logged = k + 1
+                cmd_range[0], cmd_range[1] = min(cmd_range[0], cmd), max(cmd_range[1], cmd)
+                _check_envelope(s, start_depth_m, cmd_range, envelope)
+                if k == n:
+                    break
+                raise_if_interrupted()
+                d = disturbances.sine_rad(t)
+                fin_cmd = u_ctrl + (d if disturbances.sine_where == "fin" else 0.0)
+                if disturbances.sine_where == "pitch-moment":
+                    plant.disturbance_body[4] = fin_m * d
+                if reference is not None:
+                    x_ref = phi_r @ x_ref + gam_r[:, 0] * cmd
+                s = plant.step(fin_cmd)
+                if progress is not None:
+                    progress(1)
+    except LeftEnvelope as e:
+        raise LeftEnvelope(str(e), partial(str(e))) from None
     except (PlantDiverged, ClosedLoopDiverged, FloatingPointError) as e:
         raise ClosedLoopDiverged(str(e), partial(str(e))) from e
-    except KeyboardInterrupt:
-        raise RunInterrupted(partial("interrupted")) from None
+    except KeyboardInterrupt as e:
+        status = getattr(e, "exit_status", 130)
+        raise RunInterrupted(partial(str(e) or "interrupted"), status, str(e) or "interrupted") from None
     return RunResult(rows, tele, quat, controller.fin_limit_rad, start_depth_m)
 
 
@@ -136,13 +166,17 @@ def _fin_moment(plant) -> float:
     return depth_plane_derivatives(plant.coefficients)["M_ds"]
 
 
-def _check_envelope(s, start_depth_m: float, max_excursion_m: float) -> None:
+def _check_envelope(s, start_depth_m: float, cmd_range, env: Envelope) -> None:
     vals = (s.z, s.theta, s.w, s.q, s.u)
     where = (f"t = {s.t:.2f} s: depth {s.z:.2f} m, pitch {math.degrees(s.theta):.1f} deg, "
              f"u {s.u:.2f} m/s, fin {math.degrees(s.fin):.1f} deg")
     if not all(math.isfinite(v) for v in vals):
         raise ClosedLoopDiverged(f"non-finite state at {where}")
-    if abs(s.theta) > math.pi / 2:
-        raise ClosedLoopDiverged(f"pitch beyond +-90 deg at {where}")
-    if abs(s.z - start_depth_m) > max_excursion_m:
-        raise ClosedLoopDiverged(f"depth more than {max_excursion_m:g} m from the start at {where}")
+    if abs(s.theta) > env.max_pitch_rad:
+        raise LeftEnvelope(f"pitch beyond +-{math.degrees(env.max_pitch_rad):g} deg at {where}")
+    dz = s.z - start_depth_m
+    beyond = max(cmd_range[0] - dz, dz - cmd_range[1])
+    if beyond > env.max_depth_error_m:
+        raise LeftEnvelope(f"{beyond:.1f} m beyond the commanded depths "
+                           f"({cmd_range[0]:g} to {cmd_range[1]:g} m from the start; limit "
+                           f"{env.max_depth_error_m:g} m) at {where}")

@@ -2,36 +2,40 @@
 
 from __future__ import annotations
 
-import json
 import math
 import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from ..common.errors import InputError
 from ..vehicle import linear
-from . import metrics
 from ..vehicle.actuator import FinConfig
-from .closed_loop import ClosedLoopDiverged, RunInterrupted, RunResult, run_closed_loop
-from .scenario import Scenario, load, plant_coefficients
+from . import metrics
+from .closed_loop import ClosedLoopDiverged, Envelope, RunInterrupted, RunResult, run_closed_loop
+from .scenario import Scenario, ScenarioError, design_coefficients, plant_coefficients
+
+# Exit status of a run that diverged or left its envelope (bad input is 2, an interrupt 128 + signal).
+EXIT_RUN_FAILED = 1
 
 
 @dataclass
 class Experiment:
+    """A finished (or stopped) run. ``status``: "ok", "diverged", "left-envelope" or "interrupted";
+    ``metrics`` is None unless the run completed."""
+
     scenario: Scenario
     result: RunResult
     metrics: metrics.RunMetrics | None
     recording: Path | None
     seconds: float
     error: str = ""
+    status: str = "ok"
 
 
 def design_model(sc: Scenario) -> linear.LinearModel:
-    """The linear model the controller is designed on: the plant's nominal set (with its overrides,
-    without the uncertainty scaling) unless ``design`` names another set."""
-    if sc.plant["design"] != "auto":
-        return linear.from_coefficients(sc.plant["design"])
-    return linear.from_coefficients(plant_coefficients({**sc.plant, "scale": {}}))
+    """The linear model the controller is designed on (see :func:`scenario.design_coefficients`)."""
+    return linear.from_coefficients(design_coefficients(sc.plant))
 
 
 def build_plant(sc: Scenario):
@@ -57,18 +61,35 @@ def build_plant(sc: Scenario):
     return plant, initial
 
 
-def run_scenario(sc: Scenario, *, record_path: Path | None = None, progress: bool = False) -> Experiment:
-    """Run a scenario; a divergence or interruption still writes the recording of what happened and
-    is reported in ``Experiment.error`` (an interruption is re-raised after recording)."""
+def build_controller(sc: Scenario, model: linear.LinearModel):
+    """The scenario's controller designed on ``model`` and its reference model; setting errors name
+    the scenario file."""
     from controllers import make_controller
     from controllers.reference_model import reference_settings
 
-    model = design_model(sc)
     settings = dict(sc.controller["settings"])
     if sc.plant["fin_limit_deg"] and "fin_limit_deg" not in settings:
         settings["fin_limit_deg"] = sc.plant["fin_limit_deg"]
-    ctrl = make_controller(sc.controller["name"], model, settings)
-    reference = reference_settings(ctrl.name, settings.get("reference")).build(model, ctrl.fin_limit_rad, ctrl.name)
+    try:
+        ctrl = make_controller(sc.controller["name"], model, settings)
+        reference = reference_settings(ctrl.name, settings.get("reference")).build(model, ctrl.fin_limit_rad,
+                                                                                   ctrl.name)
+    except InputError as e:
+        raise ScenarioError(f"{sc.where}: [controller] {e}") from None
+    ratio = ctrl.period_s / sc.physics_timestep_s
+    if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+        raise ScenarioError(f"{sc.where}: [scenario] physics_timestep_s = {sc.physics_timestep_s:g} s does not "
+                            f"divide the controller's period of {ctrl.period_s:g} s ({ctrl.rate_hz:g} Hz)")
+    return ctrl, reference
+
+
+def run_scenario(sc: Scenario, *, record_path: Path | None = None, progress: bool = False) -> Experiment:
+    """Run a scenario. A divergence or a departure from the envelope is reported in the result's
+    ``status`` and ``error``; an interrupt (SIGINT/SIGTERM, taken between two steps) raises
+    :class:`RunInterrupted` with the partial ``Experiment`` attached as ``.experiment``. The
+    recording, if asked for, is written in every case."""
+    model = design_model(sc)
+    ctrl, reference = build_controller(sc, model)
     plant, initial = build_plant(sc)
     bar = None
     if progress:
@@ -76,35 +97,39 @@ def run_scenario(sc: Scenario, *, record_path: Path | None = None, progress: boo
 
         bar = tqdm(total=int(round(sc.duration_s / sc.physics_timestep_s)), desc=sc.name, unit="step",
                    file=sys.stderr, leave=False)
+    env = Envelope(sc.envelope["max_depth_error_m"], math.radians(sc.envelope["max_pitch_deg"]))
     t0 = time.perf_counter()
-    error, interrupted = "", None
+    error, status, interrupted = "", "ok", None
     try:
         res = run_closed_loop(plant, ctrl, sc.command, sc.duration_s, disturbances=sc.disturbance,
-                              reference=reference, initial=initial, progress=bar.update if bar else None)
+                              reference=reference, initial=initial, envelope=env,
+                              progress=bar.update if bar else None)
     except ClosedLoopDiverged as e:
-        res, error = e.partial, f"diverged: {e}"
+        res, error, status = e.partial, f"{e.status}: {e}", e.status  # "diverged: ...", "left-envelope: ..."
     except RunInterrupted as e:
-        res, error, interrupted = e.partial, "interrupted", e
+        res, error, status, interrupted = e.partial, str(e), "interrupted", e
     finally:
         if bar is not None:
             bar.close()
         plant.close()
     seconds = time.perf_counter() - t0
     res.meta.update(scenario=sc.name, controller=ctrl.name, plant=sc.plant["kind"],
-                    coefficients=plant.coefficients.name, design=model.source, error=error)
+                    coefficients=plant.coefficients.name, design=model.source, status=status, error=error)
     rec = None
     if record_path is not None:
         from .recording import write_recording
 
         rec = write_recording(record_path, res, sc)
-    if interrupted is not None:
-        raise interrupted
     m = None
-    if not error:
+    if status == "ok":
         m = metrics.compute(res["t"], res["z"], res["depth_cmd"], res["depth_ref"], res["fin"],
                             res.fin_limit_rad, res["theta"], step_time_s=sc.command.step_time_s,
-                            step_m=sc.command.final_m)
-    return Experiment(sc, res, m, rec, seconds, error)
+                            step_m=sc.command.final_m, fin_cmd=res["fin_cmd"])
+    exp = Experiment(sc, res, m, rec, seconds, error, status)
+    if interrupted is not None:
+        interrupted.experiment = exp
+        raise interrupted
+    return exp
 
 
 def format_metrics_table(rows: list[tuple[str, metrics.RunMetrics | None, str]]) -> str:
@@ -124,34 +149,6 @@ def format_metrics_table(rows: list[tuple[str, metrics.RunMetrics | None, str]])
 def _fmt(v: float, key: str = "") -> str:
     if math.isinf(v):
         return {"settling_time_s": "not settled", "rise_time_s": "never"}.get(key, "inf")
+    if math.isnan(v):
+        return "no step" if key in ("rise_time_s", "overshoot_pct", "settling_time_s") else "—"
     return f"{v:.3g}" if abs(v) < 1000 else f"{v:.0f}"
-
-
-def run_scenario_cli(args) -> int:
-    sc = load(args.scenario)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    rec_path = None if args.no_record else out / f"{sc.name}.rrd"
-    exp = run_scenario(sc, record_path=rec_path, progress=True)
-    print(f"scenario {sc.name}: {sc.controller['name']} on the {sc.plant['kind']} plant "
-          f"({exp.result.meta['coefficients']}), designed on {exp.result.meta['design']}; "
-          f"{sc.duration_s:g} s simulated in {exp.seconds:.1f} s")
-    print(format_metrics_table([(sc.name, exp.metrics, exp.error)]))
-    if exp.metrics is not None:
-        (out / f"{sc.name}.json").write_text(json.dumps(exp.metrics.as_dict(), indent=2))
-    if args.csv:
-        import csv
-
-        p = out / f"{sc.name}.csv"
-        with p.open("w", newline="") as f:
-            w = csv.writer(f)
-            keys = list(exp.result.signals)
-            w.writerow(keys)
-            w.writerows(zip(*(exp.result.signals[k] for k in keys)))
-        print(f"time history: {p}")
-    if rec_path is not None:
-        print(f"recording: {rec_path}  (replay: rerun {rec_path})")
-    if exp.error:
-        print(f"auv-sim: error: {exp.error}", file=sys.stderr)
-        return 1
-    return 0

@@ -7,7 +7,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from ..common.step_response import step_metrics
+from ..common.step_response import StepMetrics, step_metrics
 
 
 @dataclass(frozen=True)
@@ -22,11 +22,19 @@ class RunMetrics:
     max_ref_error_m: float
     peak_fin_deg: float
     rms_fin_deg: float
-    saturation_time_s: float    # time with the fin at its limit
+    saturation_time_s: float    # time with the fin, commanded or actual, at its limit
     peak_pitch_deg: float
 
     def as_dict(self) -> dict[str, float]:
         return asdict(self)
+
+    def as_json(self) -> dict:
+        """The figures for JSON: no Infinity or NaN (null instead), and explicit flags for what a
+        null means: ``settled`` (within 2 % by the end), ``rose`` (reached 90 % of the step)."""
+        d = {k: (v if math.isfinite(v) else None) for k, v in asdict(self).items()}
+        d["settled"] = math.isfinite(self.settling_time_s)
+        d["rose"] = math.isfinite(self.rise_time_s)
+        return d
 
 
 LABELS = {
@@ -38,21 +46,27 @@ LABELS = {
 
 
 def compute(t, depth, command, reference, fin, fin_limit_rad, pitch, *, step_time_s=0.0, step_m=None,
-            band=0.02) -> RunMetrics:
-    """Metrics over t >= step_time_s of depth (relative to the datum) against a step of ``step_m``."""
-    t, depth, command, reference, fin, pitch = map(np.asarray, (t, depth, command, reference, fin, pitch))
+            band=0.02, fin_cmd=None) -> RunMetrics:
+    """Metrics over t >= step_time_s of depth (relative to the datum) against a step of ``step_m``.
+    A zero step (a depth hold) has no rise, overshoot or settling figures (NaN). The fin counts as
+    saturated while the actual fin or the command ``fin_cmd`` (rad) is at the limit."""
+    fin_cmd = fin if fin_cmd is None else fin_cmd
+    arrays = map(np.asarray, (t, depth, command, reference, fin, pitch, fin_cmd))
+    t, depth, command, reference, fin, pitch, fin_cmd = arrays
     w = t >= step_time_s - 1e-9
-    t, depth, command, reference, fin, pitch = (a[w] for a in (t, depth, command, reference, fin, pitch))
+    t, depth, command, reference, fin, pitch, fin_cmd = (a[w] for a in (t, depth, command, reference, fin,
+                                                                        pitch, fin_cmd))
     tt = t - t[0]
     y0 = depth[0]
     step = float(command[-1] - y0) if step_m is None else step_m
     if step == 0:
-        raise ValueError("metrics need a non-zero step")
-    sm = step_metrics(tt, depth - y0, step, band, final=(command[-1] - y0) / step)
+        sm = StepMetrics(math.nan, math.nan, math.nan, float(depth[-1] - y0))
+    else:
+        sm = step_metrics(tt, depth - y0, step, band, final=(command[-1] - y0) / step)
     err = command - depth
     dt = np.diff(t, prepend=t[0])
     tail = tt >= 0.9 * tt[-1]
-    sat = np.abs(fin) >= fin_limit_rad * (1 - 1e-6)
+    sat = (np.abs(fin) >= fin_limit_rad * (1 - 1e-6)) | (np.abs(fin_cmd) >= fin_limit_rad)
     return RunMetrics(
         sm.rise_time_s, sm.overshoot_pct, sm.settling_time_s, float(np.mean(np.abs(err[tail]))), float(np.sum(np.abs(err) * dt)),
         float(np.sum(err**2 * dt)), float(np.sqrt(np.mean((depth - reference) ** 2))),

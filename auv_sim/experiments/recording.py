@@ -3,15 +3,18 @@ vehicle's pose with its hull mesh, against simulation time. Open with ``rerun FI
 
 from __future__ import annotations
 
+import uuid
 from pathlib import Path
 
 import mujoco
 import numpy as np
 import rerun as rr
 
+from ..common.atomic import atomic_path
 from ..vehicle.plant import MODEL_PATH, STERN_PLANES
 
 TIMELINE = "sim_time"
+ROOT = "remus"  # the one entity root of a recording
 
 
 def _fins(m: mujoco.MjModel) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
@@ -38,57 +41,89 @@ def _hull_mesh(m: mujoco.MjModel) -> tuple[np.ndarray, np.ndarray]:
     return verts, m.mesh_face[f0:f0 + nf]
 
 
+def blueprint():
+    """The viewer's opening layout: depth with its references, pitch, fin commanded and actual, and
+    the 3D view with the run's info beside it."""
+    import rerun.blueprint as rrb
+
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin=f"{ROOT}/depth", name="depth (m, down)"),
+                rrb.TimeSeriesView(origin=f"{ROOT}/pitch", name="pitch (deg, bow up)"),
+                rrb.TimeSeriesView(origin=f"{ROOT}/fin", name="stern plane (deg, > 0 dives)"),
+            ),
+            rrb.Vertical(
+                rrb.Spatial3DView(origin=f"{ROOT}/world", name="vehicle (NED)"),
+                rrb.TextDocumentView(origin=f"{ROOT}/info", name="run"),
+                row_shares=[3, 1],
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
 def write_recording(path: Path, result, scenario=None) -> Path:
-    """Write one .rrd with everything in ``result`` (complete or partial) and return its path."""
+    """Write one .rrd (atomically) with everything in ``result``, complete or partial; return its path.
+    Every entity sits under one root, ``remus/``; depths are NED depth in m (start depth added)."""
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     name = scenario.name if scenario is not None else "run"
-    rec = rr.RecordingStream("auv-sim", recording_id=f"{name}-{path.stem}")
-    rec.save(str(path))
-    try:
-        rec.send_recording_name(name)
-        rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_DOWN, static=True)  # NED
-        model = mujoco.MjModel.from_xml_path(str(MODEL_PATH))
-        verts, faces = _hull_mesh(model)
-        rec.log("world/remus/hull", rr.Mesh3D(vertex_positions=verts, triangle_indices=faces,
-                                              albedo_factor=[240, 190, 30, 255]), static=True)
-        meta = dict(result.meta)
-        if not result.complete:
-            meta["note"] = result.note
-        rec.log("run/info", rr.TextDocument("\n".join(f"{k}: {v}" for k, v in meta.items())), static=True)
-        s = result.signals
-        times = rr.TimeColumn(TIMELINE, duration=s["t"])
-        deg = np.degrees
-        scalars = {
-            "depth/actual_m": s["z"], "depth/reference_m": s["depth_ref"], "depth/command_m": s["depth_cmd"],
-            "depth/controller_reference_m": s["ctrl_ref"], "error/tracking_m": s["z"] - s["depth_ref"],
-            "error/command_m": s["depth_cmd"] - s["z"], "pitch/theta_deg": deg(s["theta"]),
-            "fin/commanded_deg": deg(s["fin_cmd"]), "fin/actual_deg": deg(s["fin"]),
-            "fin/controller_deg": deg(s["controller_cmd"]), "speed/u_mps": s["u"], "speed/w_mps": s["w"],
-            "attitude/roll_deg": deg(s["phi"]), "attitude/yaw_deg": deg(s["psi"]),
-        }
-        for key, v in result.telemetry.items():
-            scalars[f"controller/{key}"] = v
-        for ent, v in scalars.items():
-            v = np.asarray(v, dtype=float)
-            ok = np.isfinite(v)
-            if ok.any():
-                rec.send_columns(ent, indexes=[rr.TimeColumn(TIMELINE, duration=s["t"][ok])],
-                                 columns=rr.Scalars.columns(scalars=v[ok]))
-        pos = np.stack([s["x"], s["y"], s["z"] + result.start_depth_m], axis=1)
-        q = result.quat  # [w x y z] -> rerun's [x y z w]
-        rec.send_columns("world/remus", indexes=[times],
-                         columns=rr.Transform3D.columns(translation=pos, quaternion=q[:, [1, 2, 3, 0]]))
-        half = s["fin"] / 2  # the stern planes turn about body y by the actual fin angle
-        fq = np.stack([np.zeros_like(half), np.sin(half), np.zeros_like(half), np.cos(half)], axis=1)
-        for name, hinge, centre, size in _fins(model):
-            ent = f"world/remus/{name}"
-            rec.log(ent, rr.Boxes3D(centers=[centre], half_sizes=[size], colors=[[40, 40, 40]]), static=True)
-            rec.send_columns(ent, indexes=[times], columns=rr.Transform3D.columns(
-                translation=np.tile(hinge, (len(half), 1)), quaternion=fq))
-        path_pts = pos[np.isfinite(pos).all(axis=1)]
-        rec.log("world/track", rr.LineStrips3D([path_pts[:: max(1, len(path_pts) // 2000)]]), static=True)
-    finally:
-        rec.flush()
-        rec.disconnect()
+    with atomic_path(path) as tmp:
+        rec = rr.RecordingStream(name, recording_id=uuid.uuid4())
+        rec.save(str(tmp), default_blueprint=blueprint())
+        try:
+            _log_run(rec, result, name)
+        finally:
+            rec.flush()
+            rec.disconnect()
     return path
+
+
+def _log_run(rec, result, name: str) -> None:
+    rec.send_recording_name(name)
+    rec.log(f"{ROOT}/world", rr.ViewCoordinates.RIGHT_HAND_Z_DOWN, static=True)  # NED
+    model = mujoco.MjModel.from_xml_path(str(MODEL_PATH))
+    verts, faces = _hull_mesh(model)
+    body = f"{ROOT}/world/vehicle"
+    rec.log(f"{body}/hull", rr.Mesh3D(vertex_positions=verts, triangle_indices=faces,
+                                       albedo_factor=[240, 190, 30, 255]), static=True)
+    meta = dict(result.meta)
+    if not result.complete:
+        meta["note"] = result.note
+    meta["units"] = "SI; depths are NED depth (m, down), angles in degrees, speeds in m/s"
+    rec.log(f"{ROOT}/info", rr.TextDocument("\n".join(f"{k}: {v}" for k, v in meta.items())), static=True)
+    s = result.signals
+    z0 = result.start_depth_m
+    times = rr.TimeColumn(TIMELINE, duration=s["t"])
+    deg = np.degrees
+    scalars = {
+        "depth/actual_m": s["z"] + z0, "depth/reference_m": s["depth_ref"] + z0,
+        "depth/command_m": s["depth_cmd"] + z0, "depth/controller_reference_m": s["ctrl_ref"] + z0,
+        "error/tracking_m": s["z"] - s["depth_ref"], "error/command_m": s["depth_cmd"] - s["z"],
+        "pitch/theta_deg": deg(s["theta"]),
+        "fin/commanded_deg": deg(s["fin_cmd"]), "fin/actual_deg": deg(s["fin"]),
+        "fin/controller_deg": deg(s["controller_cmd"]), "speed/u_mps": s["u"], "speed/w_mps": s["w"],
+        "attitude/roll_deg": deg(s["phi"]), "attitude/yaw_deg": deg(s["psi"]),
+    }
+    for key, v in result.telemetry.items():
+        scalars[f"controller/{key}"] = v
+    for ent, v in scalars.items():
+        v = np.asarray(v, dtype=float)
+        ok = np.isfinite(v)
+        if ok.any():
+            rec.send_columns(f"{ROOT}/{ent}", indexes=[rr.TimeColumn(TIMELINE, duration=s["t"][ok])],
+                             columns=rr.Scalars.columns(scalars=v[ok]))
+    pos = np.stack([s["x"], s["y"], s["z"] + z0], axis=1)
+    q = result.quat  # [w x y z] -> rerun's [x y z w]
+    rec.send_columns(body, indexes=[times],
+                     columns=rr.Transform3D.columns(translation=pos, quaternion=q[:, [1, 2, 3, 0]]))
+    half = s["fin"] / 2  # the stern planes turn about body y by the actual fin angle
+    fq = np.stack([np.zeros_like(half), np.sin(half), np.zeros_like(half), np.cos(half)], axis=1)
+    for fin_name, hinge, centre, size in _fins(model):
+        ent = f"{body}/{fin_name}"
+        rec.log(ent, rr.Boxes3D(centers=[centre], half_sizes=[size], colors=[[40, 40, 40]]), static=True)
+        rec.send_columns(ent, indexes=[times], columns=rr.Transform3D.columns(
+            translation=np.tile(hinge, (len(half), 1)), quaternion=fq))
+    path_pts = pos[np.isfinite(pos).all(axis=1)]
+    rec.log(f"{ROOT}/world/track", rr.LineStrips3D([path_pts[:: max(1, len(path_pts) // 2000)]]), static=True)

@@ -14,7 +14,7 @@ import numpy as np
 
 from .experiment import format_metrics_table, run_scenario
 from .metrics import LABELS
-from .scenario import load
+from .scenario import Replace, load
 
 CASES = {
     "nominal": {},
@@ -22,10 +22,10 @@ CASES = {
     "plus30": {"plant": {"scale": {"hydrodynamic": 1.3}}},
 }
 PLANTS = {
-    "linear": {"kind": "linear", "coefficients": "prestero-table-9.3", "design": "auto", "overrides": {},
+    "linear": {"kind": "linear", "coefficients": "prestero-table-9.3", "design": "auto", "overrides": Replace(),
                "start": "level"},
     "nonlinear": {},  # the *-step scenarios: prestero-appb, neutral ballast
-    "nonlinear-buoyant": {"overrides": {}},  # Prestero's B = 308 N
+    "nonlinear-buoyant": {"overrides": Replace()},  # Prestero's B = 308 N
 }
 CASE_TITLES = {"nominal": "2 m step", "sine": "2 m step + 3.5 deg, 0.4 rad/s stern-plane sinusoid",
                "plus30": "2 m step, hydrodynamic derivatives +30 %"}

@@ -5,18 +5,27 @@ from __future__ import annotations
 import bisect
 import csv
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
 
+from ..common.atomic import atomic_path
+from ..common.errors import InputError
+from ..common.interrupts import deferred_signals, raise_if_interrupted
+from .plant import PlantDiverged
+
 COLUMNS = ("t", "x", "z", "theta", "u", "w", "q", "fin_cmd", "fin")
+# CSV header: the same columns with their units; z is NED depth (m, down), as in the closed-loop CSV.
+CSV_HEADER = ("t_s", "x_m", "z_m", "theta_rad", "u_mps", "w_mps", "q_rad_s", "fin_cmd_rad", "fin_rad")
+# The longest open-loop run accepted, in physics steps (about 72 bytes a step).
+MAX_STEPS = 1_000_000
 
 
 @dataclass(frozen=True)
 class TimeHistory:
-    """Vertical-plane time history in SI units and radians: time t (s), position x, depth z (m),
+    """Vertical-plane time history in SI units and radians: time t (s), position x, NED depth z (m),
     pitch theta (rad), body velocities u, w (m/s), q (rad/s), commanded and actual stern plane (rad)."""
 
     t: np.ndarray
@@ -30,19 +39,14 @@ class TimeHistory:
     fin: np.ndarray
 
     def to_csv(self, path: str | Path) -> Path:
+        """Write the history as CSV (header with units), atomically."""
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with path.open("w", newline="") as f:
+        with atomic_path(path) as tmp, tmp.open("w", newline="", encoding="utf-8") as f:
             w = csv.writer(f)
-            w.writerow(COLUMNS)
+            w.writerow(CSV_HEADER)
             for row in zip(*(getattr(self, c) for c in COLUMNS)):
                 w.writerow([f"{v:.9g}" for v in row])
         return path
-
-    @classmethod
-    def from_rows(cls, rows: Sequence) -> "TimeHistory":
-        arr = np.array([[getattr(r, f.name) for f in fields(cls)] for r in rows]).reshape(-1, len(COLUMNS))
-        return cls(*arr.T)
 
 
 def piecewise_constant(schedule: Sequence[tuple[float, float]]) -> Callable[[float], float]:
@@ -65,41 +69,47 @@ def parse_schedule(pairs: Sequence[str]) -> list[tuple[float, float]]:
     for p in pairs:
         try:
             t, deg = p.split(":")
-            out.append((float(t), math.radians(float(deg))))
+            t_s, a = float(t), float(deg)
         except ValueError:
-            raise ValueError(f"bad schedule entry {p!r}: expected TIME_S:DEGREES, e.g. 2:-4") from None
+            raise InputError(f"--schedule: bad entry {p!r}: expected TIME_S:DEGREES, e.g. 2:-4") from None
+        if not (math.isfinite(t_s) and math.isfinite(a)) or t_s < 0:
+            raise InputError(f"--schedule: bad entry {p!r}: time must be >= 0 and both numbers finite")
+        out.append((t_s, math.radians(a)))
     return out
 
 
 def run_openloop(plant, command: "Callable[[float], float] | Sequence[tuple[float, float]]",
                  duration_s: float, **initial: float) -> TimeHistory:
     """Run ``plant`` for ``duration_s`` under ``command`` (callable of time in s, or a piecewise-constant
-    schedule of (t_s, angle_rad)), from ``plant.reset(**initial)``; one row per physics step."""
+    schedule of (t_s, angle_rad)), from ``plant.reset(**initial)``; one row per physics step.
+
+    On divergence or an interrupt the exception is re-raised with the rows computed so far attached
+    as ``err.partial`` (a TimeHistory)."""
     if not callable(command):
         command = piecewise_constant(command)
-    if not (duration_s > 0 and math.isfinite(duration_s)):
-        raise ValueError(f"duration_s must be positive, got {duration_s!r}")
-    s = plant.reset(**initial)
-    rows = [_row(s)]
+    if isinstance(duration_s, bool) or not (duration_s > 0 and math.isfinite(duration_s)):
+        raise InputError(f"duration_s must be positive and finite, got {duration_s!r}")
     n = int(round(duration_s / plant.timestep_s))
-    for _ in range(n):
-        s = plant.step(float(command(plant.t)))
-        rows.append(_row(s))
-    return TimeHistory.from_rows(rows)
+    if n < 1 or n > MAX_STEPS:
+        raise InputError(f"duration_s = {duration_s:g} s is {n:,} physics steps of {plant.timestep_s:g} s; "
+                         f"allowed: 1 to {MAX_STEPS:,}")
+    out = np.full((len(COLUMNS), n + 1), np.nan)
+    done = 0
+    try:
+        with deferred_signals():
+            s = plant.reset(**initial)
+            _put(out, 0, s)
+            done = 1
+            for i in range(1, n + 1):
+                raise_if_interrupted()
+                s = plant.step(float(command(plant.t)))
+                _put(out, i, s)
+                done = i + 1
+    except (PlantDiverged, KeyboardInterrupt) as e:
+        e.partial = TimeHistory(*out[:, :done])
+        raise
+    return TimeHistory(*out)
 
 
-@dataclass(frozen=True)
-class _Row:
-    t: float
-    x: float
-    z: float
-    theta: float
-    u: float
-    w: float
-    q: float
-    fin_cmd: float
-    fin: float
-
-
-def _row(s) -> _Row:
-    return _Row(s.t, s.x, s.z, s.theta, s.u, s.w, s.q, s.fin_cmd, s.fin)
+def _put(out: np.ndarray, i: int, s) -> None:
+    out[:, i] = (s.t, s.x, s.z, s.theta, s.u, s.w, s.q, s.fin_cmd, s.fin)

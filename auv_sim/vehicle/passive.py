@@ -48,6 +48,11 @@ def unregister(address: int) -> None:
         mujoco.set_mjcb_passive(None)
 
 
+def installed() -> bool:
+    """True while this module's dispatcher is MuJoCo's passive callback."""
+    return mujoco.get_mjcb_passive() is _C_DISPATCH
+
+
 def registered() -> int:
     """Number of models with a live handler (for tests)."""
     return len(_handlers)

@@ -10,6 +10,7 @@ MuJoCo's acceleration solves (M_RB + M_A) qacc = tau (docs/physics.md). World NE
 from __future__ import annotations
 
 import math
+import threading
 import weakref
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +19,7 @@ import mujoco
 import numpy as np
 
 from .. import models
+from ..common.interrupts import deferred_signals
 from . import passive
 from .actuator import FinActuator, FinConfig
 from .coefficients import CoefficientSet, resolve
@@ -29,7 +31,17 @@ RUDDERS = ("rudder_top", "rudder_bottom")
 
 
 class PlantDiverged(RuntimeError):
-    """The simulation produced a non-finite state; the message gives the time and last finite state."""
+    """The simulation produced a non-finite state, or MuJoCo reset the data because a position,
+    velocity or acceleration went bad; the message gives the time and the last good state."""
+
+
+class PlantMisuse(RuntimeError):
+    """The plant was stepped from two threads at once, or someone replaced its passive callback."""
+
+
+# MuJoCo's checks that reset the data (mj_checkPos, mj_checkVel, mj_checkAcc) and warn.
+_RESET_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
+                   mujoco.mjtWarning.mjWARN_BADQACC)
 
 
 def euler_to_quat(phi: float, theta: float, psi: float) -> np.ndarray:
@@ -115,6 +127,7 @@ class RemusPlant:
             mujoco.mj_fullM(m, self.data, self._mfull)
             self._ma_gain = self.hydro.M_A @ np.linalg.inv(self._mfull + self.hydro.M_A)
         self._callback_error: BaseException | None = None
+        self._stepping = threading.Lock()
         passive.register(m, self._on_passive)
         self._finalizer = weakref.finalize(self, passive.unregister, m._address)
         self.reset()
@@ -241,20 +254,39 @@ class RemusPlant:
             self.model.body_quat[b] = (math.cos(r / 2), 0.0, 0.0, math.sin(r / 2))
 
     def step(self, fin_cmd_rad: float, n_steps: int = 1) -> VehicleState:
-        """Advance ``n_steps`` physics steps with the stern plane commanded to ``fin_cmd_rad``."""
+        """Advance ``n_steps`` physics steps with the stern plane commanded to ``fin_cmd_rad``.
+
+        Raises :class:`PlantDiverged` on a non-finite state or a MuJoCo reset, :class:`PlantMisuse`
+        if another thread is stepping this plant or the passive callback was replaced, and
+        :class:`~auv_sim.common.interrupts.Interrupted` after a complete step if SIGINT/SIGTERM came."""
+        if not self._stepping.acquire(blocking=False):
+            raise PlantMisuse("RemusPlant.step called from two threads at once; give each thread its own plant")
+        try:
+            with deferred_signals():
+                self._step(fin_cmd_rad, n_steps)
+        finally:
+            self._stepping.release()
+        return self.state()
+
+    def _step(self, fin_cmd_rad: float, n_steps: int) -> None:
         m, d, dt = self.model, self.data, self.model.opt.timestep
-        bad = d.warning[mujoco.mjtWarning.mjWARN_BADQACC]
+        if not passive.installed():
+            raise PlantMisuse("the mjcb_passive callback was replaced by someone else; the plant's "
+                              "hydrodynamics would not run (mujoco.set_mjcb_passive elsewhere?)")
+        warnings = [d.warning[w] for w in _RESET_WARNINGS]
         for _ in range(n_steps):
-            t0, qpos0, qvel0, nbad = d.time, d.qpos.copy(), d.qvel.copy(), bad.number
+            t0, qpos0, qvel0 = d.time, d.qpos.copy(), d.qvel.copy()
+            before = [w.number for w in warnings]
             self.fin.update(fin_cmd_rad, dt)
             mujoco.mj_step(m, d)
             self._raise_callback_error()
-            # MuJoCo resets the data itself when qacc goes bad, so check its warning counter too
-            if bad.number != nbad or not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
+            after = [w.number for w in warnings]
+            if after != before or not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
+                what = [w.name[10:].lower() for w, a, b in zip(_RESET_WARNINGS, after, before) if a != b]
+                reset = f" (MuJoCo reset the data: bad {', '.join(what)})" if what else ""
                 raise PlantDiverged(f"non-finite state at t = {t0 + dt:.3f} s; last finite state at "
-                                    f"t = {t0:.3f} s: qpos = {qpos0.round(4)}, qvel = {qvel0.round(4)}")
+                                    f"t = {t0:.3f} s: qpos = {qpos0.round(4)}, qvel = {qvel0.round(4)}{reset}")
         self._update_fin_visual()
-        return self.state()
 
     def state(self) -> VehicleState:
         d, a, v = self.data, self._qpos0, self._dof0

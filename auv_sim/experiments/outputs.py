@@ -1,0 +1,110 @@
+"""What a run writes, and how: its files form a set (recording, JSON, CSV) that is written under
+temporary names and renamed into place together, so a kill leaves either the previous set or the
+new one, never a truncated file, and a rerun never leaves a stale member beside new ones."""
+
+from __future__ import annotations
+
+import csv
+import functools
+import json
+import os
+import subprocess
+from pathlib import Path
+
+import numpy as np
+
+from ..common.version import VERSION as __version__
+from ..common.atomic import temporary_name
+
+RUN_SUFFIXES = (".rrd", ".json", ".csv")
+# Closed-loop CSV columns: (header with units, signal, absolute?) -- depths are written as NED
+# depth (z_m, like the open-loop CSV); the run's signals hold them relative to the start depth.
+CSV_COLUMNS = (
+    ("t_s", "t", False), ("x_m", "x", False), ("y_m", "y", False), ("z_m", "z", True),
+    ("phi_rad", "phi", False), ("theta_rad", "theta", False), ("psi_rad", "psi", False),
+    ("u_mps", "u", False), ("w_mps", "w", False), ("q_rad_s", "q", False),
+    ("fin_cmd_rad", "fin_cmd", False), ("fin_rad", "fin", False), ("controller_cmd_rad", "controller_cmd", False),
+    ("depth_cmd_m", "depth_cmd", True), ("depth_ref_m", "depth_ref", True), ("ctrl_ref_m", "ctrl_ref", True),
+)
+
+
+class OutputSet:
+    """The files ``folder/STEM.SUFFIX`` of one run. :meth:`path` gives a temporary name to write a
+    member to; :meth:`commit` renames every written member into place and removes the members this
+    run did not write; :meth:`discard` removes the temporary files."""
+
+    def __init__(self, folder: Path, stem: str, suffixes=RUN_SUFFIXES):
+        self.folder, self.stem, self.suffixes = Path(folder), stem, tuple(suffixes)
+        self._written: dict[str, Path] = {}
+
+    def final(self, suffix: str) -> Path:
+        return self.folder / f"{self.stem}{suffix}"
+
+    def path(self, suffix: str) -> Path:
+        if suffix not in self.suffixes:
+            raise ValueError(f"{suffix!r} is not one of {self.suffixes}")
+        if suffix not in self._written:
+            self._written[suffix] = temporary_name(self.final(suffix))
+        return self._written[suffix]
+
+    def commit(self) -> list[Path]:
+        out = []
+        for suffix in self.suffixes:
+            final = self.final(suffix)
+            if suffix in self._written:
+                os.replace(self._written[suffix], final)
+                out.append(final)
+            else:
+                final.unlink(missing_ok=True)
+        self._written.clear()
+        return out
+
+    def discard(self) -> None:
+        for p in self._written.values():
+            p.unlink(missing_ok=True)
+        self._written.clear()
+
+
+@functools.cache
+def source_commit() -> str | None:
+    """The git commit of the source tree this package runs from, if it is a checkout (else None)."""
+    root = Path(__file__).resolve().parents[2]
+    if not (root / ".git").exists():
+        return None
+    try:
+        out = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                             timeout=5)
+    except (OSError, subprocess.TimeoutExpired):
+        return None
+    return out.stdout.strip() or None if out.returncode == 0 else None
+
+
+def run_record(exp, changes: dict | None = None) -> dict:
+    """The run JSON: status, provenance (version, commit, scenario, seed, command-line changes) and
+    the metrics (null where the run did not finish; no Infinity)."""
+    sc, res = exp.scenario, exp.result
+    t = res["t"]
+    return {
+        "status": exp.status, "message": exp.error or None,
+        "scenario": sc.name, "scenario_file": str(sc.path) if sc.path else None, "changes": changes or {},
+        "seed": sc.seed, "duration_s": sc.duration_s, "simulated_s": round(float(t[-1]), 9) if len(t) else 0.0,
+        "controller": res.meta.get("controller"), "plant": res.meta.get("plant"),
+        "coefficients": res.meta.get("coefficients"), "design": res.meta.get("design"),
+        "auv_sim_version": __version__, "commit": source_commit(), "wall_s": round(exp.seconds, 3),
+        "metrics": exp.metrics.as_json() if exp.metrics is not None else None,
+    }
+
+
+def write_json(path: Path, record: dict) -> None:
+    path.write_text(json.dumps(record, indent=2, allow_nan=False) + "\n", encoding="utf-8")
+
+
+def write_csv(path: Path, result) -> None:
+    """The time history at the physics rate, SI units in the header; depths are NED depth (m)."""
+    s, z0 = result.signals, result.start_depth_m
+    cols = [np.asarray(s[key]) + (z0 if absolute else 0.0) for _, key, absolute in CSV_COLUMNS]
+    with path.open("w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow([h for h, _, _ in CSV_COLUMNS])
+        for row in zip(*cols):
+            w.writerow([f"{v:.9g}" for v in row])
