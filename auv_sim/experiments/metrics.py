@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
@@ -35,6 +35,15 @@ class RunMetrics:
         d["settled"] = math.isfinite(self.settling_time_s)
         d["rose"] = math.isfinite(self.rise_time_s)
         return d
+
+
+def metrics_from_json(d: dict) -> RunMetrics:
+    """The inverse of :meth:`RunMetrics.as_json` (null rise or settling time back to infinity)."""
+    values = {}
+    for f in fields(RunMetrics):
+        v = d.get(f.name)
+        values[f.name] = (math.inf if f.name in ("rise_time_s", "settling_time_s") else math.nan) if v is None else v
+    return RunMetrics(**values)
 
 
 LABELS = {
