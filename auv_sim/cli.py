@@ -146,7 +146,13 @@ def _cmd_openloop(args) -> int:
     from .vehicle.plant import PlantDiverged, RemusPlant
     from .vehicle.trim import level_trim
 
+    from .vehicle.openloop import MAX_STEPS
+
     schedule = parse_schedule(args.schedule)
+    n = args.duration / args.timestep
+    if n > MAX_STEPS:
+        raise InputError(f"openloop: --duration {args.duration:g} is {n:,.0f} physics steps of {args.timestep:g} s; "
+                         f"allowed: 1 to {MAX_STEPS:,}")
     late = [f"{t:g}" for t, _ in schedule if t >= args.duration]
     if late:
         raise InputError(f"--schedule: entries at t = {', '.join(late)} s come after the run's end "
@@ -309,6 +315,8 @@ def main(argv: list[str] | None = None) -> int:
             if getattr(args, "timestep", None) is not None and args.timestep > 0.1:
                 raise InputError(f"openloop: --timestep {args.timestep:g}: must be <= 0.1 s")
             return args.func(args)
+    except SystemExit as e:  # argparse: --help, --version and one-line option errors
+        return e.code if isinstance(e.code, int) else 2
     except (Interrupted, RunInterrupted) as e:
         print(f"auv-sim: {e}", file=sys.stderr)
         return e.exit_status

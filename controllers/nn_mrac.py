@@ -148,15 +148,23 @@ def load_weights(path: Path, model, inputs: str, owner: str):
     if not path.exists():
         raise SettingsError(f"{owner}: weights file {path} not found; train it with "
                             f"'python scripts/train_nn_mrac.py' (or use mode = \"online\")")
-    blob = torch.load(path, map_location="cpu", weights_only=True)
-    meta = blob["meta"]
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+        meta, sd = blob["meta"], blob["state_dict"]
+        shapes = {k: tuple(sd[k].shape) for k in ("hidden.weight", "hidden.bias", "out.weight")}
+        meta["inputs"], meta["design_A"], meta["design_source"]
+    except Exception as e:  # noqa: BLE001 - any failure to read it means it is not a weights file of ours
+        raise SettingsError(f"{owner}: {path} is not an auv-sim NN-MRAC weights file "
+                            f"({type(e).__name__}: {str(e).splitlines()[0][:120] if str(e) else 'unreadable'})") from None
+    n_hidden = shapes["hidden.bias"][0] if shapes["hidden.bias"] else 0
+    if shapes["hidden.weight"] != (n_hidden, INPUTS.get(meta["inputs"], -1)) or shapes["out.weight"] != (1, n_hidden):
+        raise SettingsError(f"{owner}: {path}: layer shapes {shapes} do not fit an NN-MRAC network")
     if meta["inputs"] != inputs:
         raise SettingsError(f"{owner}: {path} was trained with inputs {meta['inputs']!r}, not {inputs!r}")
     a = np.asarray(meta["design_A"])
     if a.shape != model.A.shape or not np.allclose(a, model.A, rtol=1e-9, atol=1e-12):
         raise SettingsError(f"{owner}: {path} was trained for design model {meta['design_source']!r}, not "
                             f"{model.source!r}; retrain with 'python scripts/train_nn_mrac.py'")
-    sd = blob["state_dict"]
     w1 = sd["hidden.weight"].double().numpy()
     b1 = sd["hidden.bias"].double().numpy()
     w2 = np.append(sd["out.weight"].double().numpy().ravel(), 0.0)  # the output bias is adapted online only

@@ -264,7 +264,7 @@ def parse(doc: Mapping, path: Path | None = None) -> CoefficientSet:
         raise CoefficientError(f"{path}: unknown table(s) {', '.join(unknown)}; known: set, values")
     head = doc.get("set")
     if not isinstance(head, Mapping):
-        raise CoefficientError(f"{path}: missing [set] table")
+        raise CoefficientError(f"{path}: [set] missing or not a table, got {head!r}")
     bad = sorted(set(head) - {"name", "kind", "description", "source"})
     if bad:
         raise CoefficientError(f"{path}: [set] unknown key(s) {', '.join(bad)}; known: name, kind, "
@@ -278,7 +278,7 @@ def parse(doc: Mapping, path: Path | None = None) -> CoefficientSet:
     schema = SCHEMAS[kind]
     values = doc.get("values")
     if not isinstance(values, Mapping):
-        raise CoefficientError(f"{path}: missing [values] table")
+        raise CoefficientError(f"{path}: [values] missing or not a table, got {values!r}")
     unknown = sorted(set(values) - set(schema))
     if unknown:
         raise CoefficientError(f"{path}: [values] unknown field(s) for a {kind} set: {', '.join(unknown)}")
@@ -290,12 +290,13 @@ def parse(doc: Mapping, path: Path | None = None) -> CoefficientSet:
         entry = values[key]
         if not isinstance(entry, Mapping) or set(entry) != {"value", "units", "source"}:
             raise CoefficientError(
-                f"{path}: field {key!r} must be a table with exactly value, units and source")
+                f"{path}: [values] field {key!r} must be a table with exactly value, units and source, got {entry!r}")
         if entry["units"] != units:
             raise CoefficientError(
-                f"{path}: field {key!r}: units {entry['units']!r}, expected {units!r}")
+                f"{path}: [values] field {key!r}: units {entry['units']!r}, expected {units!r}")
         if not isinstance(entry["source"], str) or not entry["source"].strip():
-            raise CoefficientError(f"{path}: field {key!r}: source must be a non-empty string")
+            raise CoefficientError(f"{path}: [values] field {key!r}: source must be a non-empty string, "
+                                   f"got {entry['source']!r}")
         entries[key] = Coefficient(_number(entry["value"], key, path), units, entry["source"])
     return CoefficientSet(head["name"], kind, head["description"], head["source"],
                           MappingProxyType(entries), path)
