@@ -21,6 +21,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from auv_sim.common.atomic import atomic_path
 from auv_sim.vehicle.linear import LinearModel, from_coefficients, zoh
 
 from .hedging import hedge_lag_response
@@ -190,7 +191,8 @@ def levenberg_marquardt(residuals, theta: torch.Tensor, iterations: int, progres
 
 
 def train(cfg: TrainingConfig = TrainingConfig(), out: Path | None = None, show_progress: bool = True):
-    """Train, save the weights and return (path, meta)."""
+    """Train, save the weights to ``out`` (default: the shipped file for the design model) and
+    return (path, meta)."""
     from tqdm import tqdm
 
     torch.manual_seed(cfg.seed)
@@ -228,6 +230,6 @@ def train(cfg: TrainingConfig = TrainingConfig(), out: Path | None = None, show_
             "rms_tracking_error_untrained_m": rms(track0),
             "rate_hz": ctrl.rate_hz, "regularisation": cfg.regularisation, "horizon_s": cfg.horizon_s}
     path = out if out is not None else weights_path(design)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    torch.save({"state_dict": {k: v.float() for k, v in net.state_dict().items()}, "meta": meta}, path)
+    with atomic_path(path) as tmp:
+        torch.save({"state_dict": {k: v.float() for k, v in net.state_dict().items()}, "meta": meta}, tmp)
     return path, meta

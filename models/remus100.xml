@@ -5,7 +5,7 @@
   (x forward, y starboard, z down) with its origin at the centre of buoyancy (CB), so MuJoCo's
   state is already in SNAME convention and the hydrodynamics need no axis flips.
   Hydrodynamics are NOT modelled by MuJoCo: density/viscosity are 0 (the built-in fluid model is
-  off) and auv_sim.plant applies Prestero's model through mjcb_passive. The plant overwrites
+  off) and auv_sim.vehicle.plant applies Prestero's model through mjcb_passive. The plant overwrites
   mass, CG, inertia and gravity from the coefficient set in use; the values here are the
   prestero-appb defaults so the file also stands alone (tests/test_model.py keeps them equal).
 -->

@@ -33,24 +33,26 @@ def main() -> None:
 
     bare_m = mujoco.MjModel.from_xml_path(str(MODEL_PATH))
     bare_d = mujoco.MjData(bare_m)
-    plant = RemusPlant()
-    plant.reset()
-    dt = plant.timestep_s
-    assert bare_m.opt.timestep == dt and bare_m.opt.integrator == plant.model.opt.integrator
 
     def bare(n):
         for _ in range(n):
             mujoco.mj_step(bare_m, bare_d)
 
+    # the bare model first, before any plant installs the process-wide passive callback
+    assert mujoco.get_mjcb_passive() is None
+    rows = [("bare MJCF (no callback)", _best(bare, args.steps, args.repeats))]
+    plant = RemusPlant()
+    plant.reset()
+    dt = plant.timestep_s
+    assert bare_m.opt.timestep == dt and bare_m.opt.integrator == plant.model.opt.integrator
+
     def hydro(n):
         plant.reset()
         plant.step(0.05, n)
 
-    rows = []
-    for name, fn in (("bare MJCF (no callback)", bare), ("REMUS plant (hydrodynamics)", hydro)):
-        sec = _best(fn, args.steps, args.repeats)
-        rows.append((name, args.steps / sec, args.steps * dt / sec, sec / args.steps * 1e6))
+    rows.append(("REMUS plant (hydrodynamics)", _best(hydro, args.steps, args.repeats)))
     plant.close()
+    rows = [(name, args.steps / sec, args.steps * dt / sec, sec / args.steps * 1e6) for name, sec in rows]
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"Python {platform.python_version()}, MuJoCo {mujoco.__version__}")
     print(f"integrator RK4, timestep {dt * 1e3:.1f} ms, {args.steps} steps, best of {args.repeats}\n")

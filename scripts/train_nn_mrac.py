@@ -1,13 +1,19 @@
-"""Train the NN-MRAC network(s) by Levenberg-Marquardt and write controllers/weights/nn_mrac-<set>.pt.
+"""Train the NN-MRAC network(s) by Levenberg-Marquardt and write nn_mrac-<set>.pt files.
 
-Run: python scripts/train_nn_mrac.py [--design SET ...] [--iterations N] [--seed S]
+Run: python scripts/train_nn_mrac.py [--design SET ...] [--iterations N] [--seed S] [--out DIR]
 One weights file per design model; the defaults train both the linear-plant design (Prestero
-Table 9.3) and the nonlinear-plant design (linearised prestero-appb).
+Table 9.3) and the nonlinear-plant design (linearised prestero-appb). Files go to runs/weights/
+unless --out says otherwise: the shipped weights (controllers/weights/) are replaced only by
+--out controllers/weights. A scenario uses other weights with controller.settings.weights = PATH.
 """
 
 import argparse
+from pathlib import Path
 
+from auv_sim.common.atomic import output_folder
+from controllers.nn_mrac import weights_path
 from controllers.nn_training import TrainingConfig, train
+from auv_sim.vehicle.linear import from_coefficients
 
 
 def main() -> None:
@@ -17,10 +23,14 @@ def main() -> None:
     ap.add_argument("--hidden", type=int, default=TrainingConfig.hidden)
     ap.add_argument("--inputs", default=TrainingConfig.inputs, choices=["paper", "paper+state"])
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=Path("runs/weights"),
+                    help="folder for the weights (default runs/weights; controllers/weights replaces the shipped ones)")
     args = ap.parse_args()
+    out = output_folder(args.out, "--out")
     for design in args.design:
+        target = out / weights_path(from_coefficients(design)).name
         path, meta = train(TrainingConfig(design=design, iterations=args.iterations, hidden=args.hidden,
-                                          inputs=args.inputs, seed=args.seed))
+                                          inputs=args.inputs, seed=args.seed), out=target)
         print(f"{path}: {meta['iterations']} LM iterations in {meta['train_seconds']:.1f} s, loss "
               f"{meta['loss_initial']:.4g} -> {meta['loss_final']:.4g}, RMS tracking error over "
               f"{len(meta['runs'])} runs {meta['rms_tracking_error_untrained_m'] * 100:.2f} cm untrained -> "

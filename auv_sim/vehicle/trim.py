@@ -1,8 +1,8 @@
 """Level-flight trim of a nonlinear coefficient set: the speed, pitch and stern plane that hold depth.
 
-With REMUS's 9 N of net buoyancy (Prestero Table A.1) level flight needs a bow-down pitch and a
-large negative (rise) stern plane: about -3.1 deg and -11 deg of the 13.6 deg available with the
-default set (docs/physics.md).
+With REMUS's 9 N of net buoyancy (B = 308 N, Prestero Table A.1) level flight with prestero-appb needs
+u = 1.426 m/s, a bow-down pitch of -3.6 deg and -12.5 deg of the 13.6 deg stern plane; at neutral
+ballast (B = W) it needs 0 deg of pitch and fin at 1.544 m/s (docs/physics.md).
 """
 
 from __future__ import annotations
