@@ -42,12 +42,27 @@ def test_rigid_body_mass_matrix_is_prestero_about_the_cb():
     np.testing.assert_allclose(M, expected, atol=1e-9)
 
 
-def test_fins_follow_actual_angle():
+def test_physics_model_costs_what_it_must():
+    """The plant's compiled model drops the fin and rudder bodies (visual only: recordings draw the
+    fins from the fin signal, reading their geometry from the MJCF) and the contact and constraint
+    stages; it carries the coefficients in a custom numeric and the inputs in userdata."""
+    from auv_sim.vehicle import native
+
+    raw = mujoco.MjModel.from_xml_path(str(MODEL_PATH))
+    assert all(raw.body(n).id > 0 for n in STERN_PLANES)
+    with RemusPlant() as p:
+        m = p.model
+        assert m.nbody == 2 and m.nv == 6
+        assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONTACT
+        assert m.opt.disableflags & mujoco.mjtDisableBit.mjDSBL_CONSTRAINT
+        assert m.numeric(native.NUMERIC).size[0] == native.parameter_size(p.hydro)
+        assert m.nuserdata == native.U_COUNT
+
+
+def test_fin_follows_its_command_through_the_lag():
     with RemusPlant() as p:
         p.reset()
         for _ in range(100):
             p.step(np.radians(10))
-        angle = p.fin.angle_rad
-        quat = p.model.body_quat[p.model.body(STERN_PLANES[0]).id]
-        assert 2 * np.arctan2(quat[2], quat[0]) == pytest.approx(angle)
-        assert angle == pytest.approx(np.radians(10), rel=1e-3)
+        assert p.fin.angle_rad == pytest.approx(np.radians(10), rel=1e-3)
+        assert p.data.userdata[0] == p.fin.angle_rad

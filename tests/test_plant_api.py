@@ -44,7 +44,7 @@ def test_two_plants_and_a_bare_model_do_not_interfere():
 
 
 def test_exception_in_callback_reaches_caller():
-    with RemusPlant() as p:
+    with RemusPlant(backend="numpy") as p:
         p.reset()
 
         def boom(*a, **k):
@@ -87,7 +87,7 @@ def test_general_added_mass_path_matches_the_free_joint_shortcut():
     """The dense solve (models with more than the free joint) and the constant body-frame gain agree."""
     runs = []
     for shortcut in (True, False):
-        with RemusPlant() as p:
+        with RemusPlant(backend="numpy") as p:
             p._free_only = shortcut
             p.reset(theta_rad=0.1, q_rad_s=0.05)
             for k in range(300):

@@ -67,12 +67,13 @@ def test_a_foreign_passive_callback_is_detected():
     with RemusPlant() as p:
         p.reset()
         p.step(0.0)
+        ours = mujoco.get_mjcb_passive()
         mujoco.set_mjcb_passive(lambda m, d: None)
         try:
             with pytest.raises(PlantMisuse, match="callback was replaced"):
                 p.step(0.0)
         finally:
-            mujoco.set_mjcb_passive(passive._C_DISPATCH)
+            mujoco.set_mjcb_passive(ours)
         p.step(0.0)  # back to normal
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numpy as np
+
 
 @dataclass(frozen=True)
 class FinConfig:
@@ -25,30 +27,48 @@ class FinConfig:
 
 
 class FinActuator:
-    """Discrete fin model; the actual angle is held constant over each physics step (zero-order hold)."""
+    """Discrete fin model; the actual angle is held constant over each physics step (zero-order hold).
 
-    def __init__(self, config: FinConfig = FinConfig()):
+    The state [angle_rad, command_rad] lives in ``state`` (for the MuJoCo plant, a view into
+    mjData.userdata, where the native stepping loop updates it with the same arithmetic)."""
+
+    def __init__(self, config: FinConfig = FinConfig(), state: np.ndarray | None = None):
         self.config = config
+        self._s = np.zeros(2) if state is None else state
         self.reset()
+
+    @property
+    def angle_rad(self) -> float:
+        return float(self._s[0])
+
+    @angle_rad.setter
+    def angle_rad(self, value: float) -> None:
+        self._s[0] = value
+
+    @property
+    def command_rad(self) -> float:
+        return float(self._s[1])
 
     def reset(self, angle_rad: float = 0.0) -> None:
         lim = self.config.limit_rad
-        self.command_rad = 0.0
-        self.angle_rad = min(max(angle_rad, -lim), lim)
+        self._s[1] = 0.0
+        self._s[0] = min(max(angle_rad, -lim), lim)
 
     def update(self, command_rad: float, dt_s: float) -> float:
         """Advance by ``dt_s`` towards ``command_rad`` (clipped to the limit); return the actual angle."""
         if not math.isfinite(command_rad):
             raise ValueError(f"fin command is not finite: {command_rad!r}")
         c = self.config
-        self.command_rad = command_rad
+        angle = float(self._s[0])
+        self._s[1] = command_rad
         target = min(max(command_rad, -c.limit_rad), c.limit_rad)
         if c.time_constant_s > 0:
-            step = (target - self.angle_rad) * (1.0 - math.exp(-dt_s / c.time_constant_s))
+            step = (target - angle) * (1.0 - math.exp(-dt_s / c.time_constant_s))
         else:
-            step = target - self.angle_rad
+            step = target - angle
         if c.rate_limit_rad_s is not None:
             dmax = c.rate_limit_rad_s * dt_s
             step = min(max(step, -dmax), dmax)
-        self.angle_rad = min(max(self.angle_rad + step, -c.limit_rad), c.limit_rad)
-        return self.angle_rad
+        angle = min(max(angle + step, -c.limit_rad), c.limit_rad)
+        self._s[0] = angle
+        return angle

@@ -1,11 +1,12 @@
-"""One process-wide mjcb_passive callback that dispatches to the plant owning each model.
+"""The one process-wide mjcb_passive callback, and the registry of the plants that need it.
 
-MuJoCo's passive callback is global. It is installed as a ctypes function pointer that receives
-raw mjModel/mjData addresses: models without a registered handler (a bare model, or a model being
-compiled, which a Python-object callback cannot even be called for) are ignored, so two plants
-and any other MuJoCo use in one process do not interfere. A handler must not raise into C:
-errors are caught, kept, and re-raised by the plant after the step (see RemusPlant.step).
-The callback is removed when the last handler is unregistered.
+MuJoCo's passive callback is global. Where the native library builds (auv_sim/vehicle/native.py),
+the callback is its C function ``auv_passive``: it recognises a REMUS plant's model by the custom
+numeric the plant writes into it, computes the native plants' forces itself and hands the
+NumPy-backend plants to this module's Python dispatcher; every other model (a bare model, a model
+being compiled) is ignored. Without the library, the Python dispatcher is the callback itself. A
+Python handler must not raise into C: errors are caught, kept, and re-raised by the plant after the
+step. The callback is removed when the last plant is closed.
 """
 
 from __future__ import annotations
@@ -16,7 +17,8 @@ from typing import Callable
 
 import mujoco
 
-_handlers: dict[int, weakref.WeakMethod] = {}
+_handlers: dict[int, weakref.WeakMethod | None] = {}  # model address -> NumPy handler (None: native)
+_installed = None  # the callback object handed to MuJoCo while plants exist
 
 
 def _dispatch(model_ptr: int, data_ptr: int) -> None:
@@ -29,30 +31,50 @@ def _dispatch(model_ptr: int, data_ptr: int) -> None:
 _C_DISPATCH = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)(_dispatch)
 
 
-def register(model: mujoco.MjModel, handler: Callable[[int], None]) -> None:
-    """Route ``model``'s passive callback to the bound method ``handler(data_address)`` (held weakly)."""
+def _callback():
+    """The callback to install: the native one (with the Python dispatcher as its hook) if it loads."""
+    from . import native
+
+    ok, _ = native.available()
+    if not ok:
+        return _C_DISPATCH
+    lib = native.library()
+    lib.auv_set_python_hook(ctypes.cast(_C_DISPATCH, ctypes.c_void_p))
+    return native.passive_callback()
+
+
+def register(model: mujoco.MjModel, handler: Callable[[int], None] | None) -> None:
+    """Add a plant's model: ``handler(data_address)`` (a bound method, held weakly) for the NumPy
+    backend, None for a native plant, whose forces the C callback computes from the model alone."""
+    global _installed
     current = mujoco.get_mjcb_passive()
     if current is None:
-        mujoco.set_mjcb_passive(_C_DISPATCH)
-    elif current is not _C_DISPATCH:
+        _installed = _callback()
+        mujoco.set_mjcb_passive(_installed)
+    elif current is not _installed:
         raise RuntimeError("another mjcb_passive callback is installed; auv_sim will not replace it")
     if model._address in _handlers:
         raise RuntimeError("this MjModel already has a passive handler registered")
-    _handlers[model._address] = weakref.WeakMethod(handler)
+    _handlers[model._address] = weakref.WeakMethod(handler) if handler is not None else None
 
 
 def unregister(address: int) -> None:
-    """Remove the handler of the model at ``address``; uninstall the callback if none is left."""
+    """Remove the model at ``address``; uninstall the callback if no plant is left."""
     _handlers.pop(address, None)
-    if not _handlers and mujoco.get_mjcb_passive() is _C_DISPATCH:
+    if not _handlers and _installed is not None and mujoco.get_mjcb_passive() is _installed:
         mujoco.set_mjcb_passive(None)
 
 
 def installed() -> bool:
-    """True while this module's dispatcher is MuJoCo's passive callback."""
-    return mujoco.get_mjcb_passive() is _C_DISPATCH
+    """True while this module's callback is MuJoCo's passive callback."""
+    return _installed is not None and mujoco.get_mjcb_passive() is _installed
+
+
+def native_callback_installed() -> bool:
+    """True while the installed callback is the native one (not the Python dispatcher)."""
+    return installed() and _installed is not _C_DISPATCH
 
 
 def registered() -> int:
-    """Number of models with a live handler (for tests)."""
+    """Number of registered plant models (for tests)."""
     return len(_handlers)

@@ -5,12 +5,19 @@ the CG). The passive callback supplies buoyancy at the CB, Prestero's hydrodynam
 propulsion terms, and the added-mass inertia, applied exactly at every RK4 stage: with
 tau = tau_h + qfrc_applied - qfrc_bias it injects f = tau_h - M_A (M_RB + M_A)^-1 tau, so that
 MuJoCo's acceleration solves (M_RB + M_A) qacc = tau (docs/physics.md). World NED, body FRD.
+
+Two backends compute the same forces: "native" (the default; remus_native.c, no Python per
+physics step) and "numpy" (:meth:`RemusPlant._passive`, the readable reference). The coefficients
+live in the compiled model (custom numeric ``auv_sim_remus``) and the per-vehicle inputs (fin,
+rudder, current, disturbance) in ``mjData.userdata``, so every MjData of the model works.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 import threading
+import warnings
 import weakref
 from dataclasses import dataclass
 from pathlib import Path
@@ -20,7 +27,7 @@ import numpy as np
 
 from .. import models
 from ..common.interrupts import deferred_signals
-from . import passive
+from . import native, passive
 from .actuator import FinActuator, FinConfig
 from .coefficients import CoefficientSet, resolve
 from .hydrodynamics import Effects, Hydrodynamics, cross
@@ -28,6 +35,9 @@ from .hydrodynamics import Effects, Hydrodynamics, cross
 MODEL_PATH = Path(models.__file__).with_name("remus100.xml")  # models/ installs as auv_sim.models
 STERN_PLANES = ("stern_plane_starboard", "stern_plane_port")
 RUDDERS = ("rudder_top", "rudder_bottom")
+# The raw log row of RemusPlant.advance: [time, qpos (7), qvel (6), fin command, fin] (remus_native.c).
+LOG_WIDTH = 16
+BACKENDS = ("native", "numpy")
 
 
 class PlantDiverged(RuntimeError):
@@ -86,49 +96,111 @@ class VehicleState:
         return np.array([self.w, self.q, self.z, self.theta])
 
 
+def build_model(model_path: Path = MODEL_PATH, *, timestep_s: float = 0.01, integrator: str = "RK4",
+                parameter_size: int = 0) -> mujoco.MjModel:
+    """The physics model of a vehicle MJCF: the fin and rudder bodies, which only show the fin angle,
+    are dropped (recordings draw them from the fin signal); contact and constraint stages are
+    disabled (nothing collides); a custom numeric for the plant's coefficients and the userdata
+    for its inputs are added."""
+    spec = mujoco.MjSpec.from_file(str(model_path))
+    for name in STERN_PLANES + RUDDERS:
+        with contextlib.suppress(Exception):
+            body = spec.body(name)
+            if body is not None:
+                spec.delete(body)
+    spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT) | int(mujoco.mjtDisableBit.mjDSBL_CONSTRAINT)
+    spec.option.timestep = timestep_s
+    spec.option.integrator = int(getattr(mujoco.mjtIntegrator, f"mjINT_{integrator.upper()}"))
+    if parameter_size:
+        numeric = spec.add_numeric()
+        numeric.name = native.NUMERIC
+        numeric.data = np.zeros(parameter_size)
+        spec.nuserdata = native.U_COUNT
+    return spec.compile()
+
+
+_fallback_warned = False
+
+
+def _choose_backend(backend: str | None) -> str:
+    """None means native where the library builds, else numpy with a warning saying why."""
+    global _fallback_warned
+    if backend is not None:
+        if backend not in BACKENDS:
+            raise ValueError(f"backend {backend!r} unknown; use {' or '.join(BACKENDS)}")
+        if backend == "native":
+            native.library()  # raises NativeUnavailable with the reason
+        return backend
+    ok, why = native.available()
+    if ok:
+        return "native"
+    if not _fallback_warned:
+        warnings.warn(f"auv-sim: native plant unavailable ({why}); using the NumPy backend", stacklevel=3)
+        _fallback_warned = True
+    return "numpy"
+
+
 class RemusPlant:
-    """A REMUS in MuJoCo. Use as a context manager, or call :meth:`close`, to remove its callback."""
+    """A REMUS in MuJoCo. Use as a context manager, or call :meth:`close`, to remove its callback.
+
+    ``backend``: "native" (default where a C compiler is available) or "numpy" (the reference)."""
 
     def __init__(self, coefficients: "str | Path | CoefficientSet" = "prestero-appb", *,
                  timestep_s: float = 0.01, fin: FinConfig | None = None,
                  current_ned_mps: tuple[float, float, float] = (0.0, 0.0, 0.0),
                  effects: Effects = Effects(), integrator: str = "RK4",
-                 model_path: Path = MODEL_PATH):
+                 model_path: Path = MODEL_PATH, backend: str | None = None):
         if not (timestep_s > 0 and math.isfinite(timestep_s)):
             raise ValueError(f"timestep_s must be positive, got {timestep_s!r}")
+        self.backend = _choose_backend(backend)
         self.coefficients = cs = resolve(coefficients)
         self.hydro = Hydrodynamics(cs, effects)
         self.effects = effects
-        self.model = m = mujoco.MjModel.from_xml_path(str(model_path))
-        m.opt.timestep = timestep_s
-        m.opt.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{integrator.upper()}")
+        self.model = m = build_model(model_path, timestep_s=timestep_s, integrator=integrator,
+                                     parameter_size=native.parameter_size(self.hydro))
         self._body = m.body("remus").id
         jnt = m.joint("root")
         self._qpos0, self._dof0 = int(jnt.qposadr[0]), int(jnt.dofadr[0])
+        if self.backend == "native" and (m.nv != 6 or m.nq != 7):
+            raise ValueError(f"the native backend needs a single free joint (nq = 7, nv = 6); this model has "
+                             f"nq = {m.nq}, nv = {m.nv}: use backend='numpy'")
         self._apply_inertial(cs, effects)
-        self.data = mujoco.MjData(m)
-        self.fin = FinActuator(fin if fin is not None else FinConfig(limit_rad=cs.fin_limit_rad))
-        self.rudder_rad = 0.0
-        self.current_ned_mps = np.asarray(current_ned_mps, dtype=float)
-        self.disturbance_body = np.zeros(6)  # extra body-frame [X Y Z K M N], e.g. a pitch moment (N*m)
+        self.data = d = mujoco.MjData(m)
+        ud = d.userdata
+        cfg = fin if fin is not None else FinConfig(limit_rad=cs.fin_limit_rad)
+        self.fin = FinActuator(cfg, state=ud[native.U_FIN:native.U_FIN + 2])
+        ud[native.U_FIN_LIMIT] = cfg.limit_rad
+        ud[native.U_FIN_TAU] = cfg.time_constant_s
+        ud[native.U_FIN_RATE] = cfg.rate_limit_rad_s if cfg.rate_limit_rad_s is not None else -1.0
+        self.current_ned_mps = current_ned_mps
+        # extra body-frame [X Y Z K M N] (N, N*m), e.g. a pitch moment: a view into mjData.userdata
+        self.disturbance_body = ud[native.U_DIST:native.U_DIST + 6]
         self._r_cb = np.array([cs["x_b"], cs["y_b"], cs["z_b"]])
         self._buoyancy = cs["B"] if effects.restoring else 0.0
-        self._fin_bodies = [m.body(n).id for n in STERN_PLANES]
-        self._rudder_bodies = [m.body(n).id for n in RUDDERS]
         self._ma_full = np.zeros((m.nv, m.nv))
         self._mfull = np.zeros((m.nv, m.nv))
         self._bias = np.zeros(m.nv)
+        self._rot = np.empty(9)
         # With only the free joint, M_gen = T^T M_b T for the constant body-frame matrix M_b (T =
         # diag(R^T, I) maps qvel to body velocity), so (M_RB + M_A)^-1 needs no solve per call:
         # M_A (M_RB + M_A)^-1 in generalised coordinates is T^T [M_A (M_b + M_A)^-1] T.
         self._free_only = m.nv == 6
+        gain = np.zeros((6, 6))
         if self._free_only:
-            mujoco.mj_forward(m, self.data)  # identity attitude: M_gen = M_b (no callback yet)
-            mujoco.mj_fullM(m, self.data, self._mfull)
-            self._ma_gain = self.hydro.M_A @ np.linalg.inv(self._mfull + self.hydro.M_A)
+            mujoco.mj_forward(m, d)  # identity attitude: M_gen = M_b (no callback yet)
+            mujoco.mj_fullM(m, d, self._mfull)
+            gain = self._ma_gain = self.hydro.M_A @ np.linalg.inv(self._mfull + self.hydro.M_A)
+        adr = int(m.numeric_adr[m.numeric(native.NUMERIC).id])
+        params = native.pack_parameters(
+            self.hydro, backend=native.BACKEND_NATIVE if self.backend == "native" else native.BACKEND_PYTHON,
+            body=self._body, dof=self._dof0, buoyancy_n=self._buoyancy, r_cb=self._r_cb, ma_gain=gain)
+        m.numeric_data[adr:adr + params.size] = params
+        self._lib = native.library() if native.available()[0] else None
+        self._addr = (m._address, d._address)
+        self._last_good = np.zeros(1 + m.nq + m.nv)
         self._callback_error: BaseException | None = None
         self._stepping = threading.Lock()
-        passive.register(m, self._on_passive)
+        passive.register(m, self._on_passive if self.backend == "numpy" else None)
         self._finalizer = weakref.finalize(self, passive.unregister, m._address)
         self.reset()
 
@@ -165,16 +237,34 @@ class RemusPlant:
     def t(self) -> float:
         return float(self.data.time)
 
+    @property
+    def rudder_rad(self) -> float:
+        return float(self.data.userdata[native.U_RUDDER])
+
+    @rudder_rad.setter
+    def rudder_rad(self, value: float) -> None:
+        self.data.userdata[native.U_RUDDER] = value
+
+    @property
+    def current_ned_mps(self) -> np.ndarray:
+        """The water current (NED, m/s): a view into mjData.userdata."""
+        return self.data.userdata[native.U_CURRENT:native.U_CURRENT + 3]
+
+    @current_ned_mps.setter
+    def current_ned_mps(self, value) -> None:
+        self.data.userdata[native.U_CURRENT:native.U_CURRENT + 3] = np.asarray(value, dtype=float)
+
     def reset(self, *, u_mps: float | None = None, w_mps: float = 0.0, q_rad_s: float = 0.0,
               x_m: float = 0.0, depth_m: float = 0.0, theta_rad: float = 0.0,
               fin_rad: float = 0.0, phi_rad: float = 0.0) -> VehicleState:
         """Start heading north at the given state (u defaults to the set's nominal speed)."""
         u = self.coefficients["U"] if u_mps is None else u_mps
+        inputs = self.data.userdata.copy()
         mujoco.mj_resetData(self.model, self.data)
+        self.data.userdata[:] = inputs  # inputs and fin settings survive a reset; the fin state is reset below
+        self.fin.reset(fin_rad)
         self.set_state(np.array([x_m, 0.0, depth_m]), euler_to_quat(phi_rad, theta_rad, 0.0),
                        np.array([u, 0.0, w_mps]), np.array([0.0, q_rad_s, 0.0]))
-        self.fin.reset(fin_rad)
-        self._update_fin_visual()
         return self.state()
 
     def set_state(self, pos_ned: np.ndarray, quat: np.ndarray, v_body: np.ndarray,
@@ -196,7 +286,8 @@ class RemusPlant:
             return
         try:
             if data_address != self.data._address:
-                raise RuntimeError("RemusPlant's model was stepped with an MjData that is not plant.data")
+                raise RuntimeError("a NumPy-backend RemusPlant's model was stepped with an MjData that is not "
+                                   "plant.data (use the native backend for other MjData, threads or rollout)")
             self._passive(self.model, self.data)
         except BaseException as e:  # noqa: BLE001 - re-raised in _raise_callback_error
             self._callback_error = e
@@ -207,6 +298,7 @@ class RemusPlant:
             raise err
 
     def _passive(self, m: mujoco.MjModel, d: mujoco.MjData) -> None:
+        """The NumPy reference of the hydrodynamic passive force (remus_native.c computes the same)."""
         v0 = self._dof0
         rot = d.xmat[self._body].reshape(3, 3)
         omega = d.qvel[v0 + 3:v0 + 6]
@@ -246,57 +338,92 @@ class RemusPlant:
             f -= self._ma_full @ qacc
         d.qfrc_passive[:] += f
 
-    def _update_fin_visual(self) -> None:
-        s, r = self.fin.angle_rad, self.rudder_rad
-        for b in self._fin_bodies:
-            self.model.body_quat[b] = (math.cos(s / 2), 0.0, math.sin(s / 2), 0.0)
-        for b in self._rudder_bodies:
-            self.model.body_quat[b] = (math.cos(r / 2), 0.0, 0.0, math.sin(r / 2))
-
     def step(self, fin_cmd_rad: float, n_steps: int = 1) -> VehicleState:
         """Advance ``n_steps`` physics steps with the stern plane commanded to ``fin_cmd_rad``.
 
         Raises :class:`PlantDiverged` on a non-finite state or a MuJoCo reset, :class:`PlantMisuse`
         if another thread is stepping this plant or the passive callback was replaced, and
         :class:`~auv_sim.common.interrupts.Interrupted` after a complete step if SIGINT/SIGTERM came."""
+        self.advance(fin_cmd_rad, n_steps)
+        return self.state()
+
+    def advance(self, fin_cmd_rad: float, n_steps: int = 1, log: np.ndarray | None = None) -> None:
+        """:meth:`step` without building a state; row i of ``log`` (C-contiguous float64, shape
+        (n_steps, LOG_WIDTH)) receives the raw state after step i: [time, qpos, qvel, fin
+        command, fin]. One native call for all the steps (no Python per physics step)."""
         if not self._stepping.acquire(blocking=False):
             raise PlantMisuse("RemusPlant.step called from two threads at once; give each thread its own plant")
         try:
-            with deferred_signals():
-                self._step(fin_cmd_rad, n_steps)
+            if not passive.installed():
+                raise PlantMisuse("the mjcb_passive callback was replaced by someone else; the plant's "
+                                  "hydrodynamics would not run (mujoco.set_mjcb_passive elsewhere?)")
+            if not math.isfinite(fin_cmd_rad):
+                raise ValueError(f"fin command is not finite: {fin_cmd_rad!r}")
+            if log is not None and (log.shape != (n_steps, LOG_WIDTH) or not log.flags.c_contiguous
+                                    or log.dtype != np.float64):
+                raise ValueError(f"log must be a C-contiguous float64 array of shape ({n_steps}, {LOG_WIDTH})")
+            if self._lib is None:
+                with deferred_signals():
+                    self._python_steps(fin_cmd_rad, n_steps, log)
+            elif self.backend == "native":
+                self._native_steps(fin_cmd_rad, n_steps, log)
+            else:  # the C loop, with the forces computed in Python through the hook
+                with deferred_signals():
+                    self._native_steps(fin_cmd_rad, n_steps, log)
         finally:
             self._stepping.release()
-        return self.state()
 
-    def _step(self, fin_cmd_rad: float, n_steps: int) -> None:
+    def _native_steps(self, fin_cmd_rad: float, n_steps: int, log) -> None:
+        done = self._lib.auv_step(self._addr[0], self._addr[1], n_steps, fin_cmd_rad,
+                                  None if log is None else log.ctypes.data, self._last_good.ctypes.data)
+        self._raise_callback_error()
+        if done < n_steps:
+            self._diverged()
+
+    def _python_steps(self, fin_cmd_rad: float, n_steps: int, log) -> None:
+        """The stepping loop without the native library (the NumPy backend's only path then)."""
         m, d, dt = self.model, self.data, self.model.opt.timestep
-        if not passive.installed():
-            raise PlantMisuse("the mjcb_passive callback was replaced by someone else; the plant's "
-                              "hydrodynamics would not run (mujoco.set_mjcb_passive elsewhere?)")
-        warnings = [d.warning[w] for w in _RESET_WARNINGS]
-        for _ in range(n_steps):
-            t0, qpos0, qvel0 = d.time, d.qpos.copy(), d.qvel.copy()
-            before = [w.number for w in warnings]
+        warnings_ = [d.warning[w] for w in _RESET_WARNINGS]
+        lg, nq = self._last_good, m.nq
+        for i in range(n_steps):
+            lg[0], lg[1:1 + nq], lg[1 + nq:] = d.time, d.qpos, d.qvel
+            before = [w.number for w in warnings_]
             self.fin.update(fin_cmd_rad, dt)
             mujoco.mj_step(m, d)
             self._raise_callback_error()
-            after = [w.number for w in warnings]
-            if after != before or not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
-                what = [w.name[10:].lower() for w, a, b in zip(_RESET_WARNINGS, after, before) if a != b]
-                reset = f" (MuJoCo reset the data: bad {', '.join(what)})" if what else ""
-                raise PlantDiverged(f"non-finite state at t = {t0 + dt:.3f} s; last finite state at "
-                                    f"t = {t0:.3f} s: qpos = {qpos0.round(4)}, qvel = {qvel0.round(4)}{reset}")
-        self._update_fin_visual()
+            if [w.number for w in warnings_] != before or not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
+                self._diverged()
+            if log is not None:
+                self.log_state(log[i])
+
+    def _diverged(self) -> None:
+        d, lg, nq = self.data, self._last_good, self.model.nq
+        what = [w.name[10:].lower() for w in _RESET_WARNINGS if d.warning[w].number]
+        reset = f" (MuJoCo reset the data: bad {', '.join(what)})" if what else ""
+        dt = self.model.opt.timestep
+        raise PlantDiverged(f"non-finite state at t = {lg[0] + dt:.3f} s; last finite state at "
+                            f"t = {lg[0]:.3f} s: qpos = {lg[1:1 + nq].round(4)}, qvel = {lg[1 + nq:].round(4)}{reset}")
+
+    def log_state(self, row: np.ndarray) -> None:
+        """Write the current raw state into ``row`` (the layout of :meth:`advance`'s log)."""
+        d, nq = self.data, self.model.nq
+        row[0] = d.time
+        row[1:1 + nq] = d.qpos
+        row[1 + nq:1 + nq + self.model.nv] = d.qvel
+        row[-2], row[-1] = self.fin.command_rad, self.fin.angle_rad
 
     def state(self) -> VehicleState:
+        """The state in SNAME units; attitude from qpos (after an RK4 step xmat holds the last stage's)."""
         d, a, v = self.data, self._qpos0, self._dof0
-        rot = d.xmat[self._body].reshape(3, 3)
-        phi, theta, psi = rotation_to_euler(rot)
-        vb = rot.T @ d.qvel[v:v + 3]
-        p, q, r = d.qvel[v + 3:v + 6]
+        rot = self._rot
+        mujoco.mju_quat2Mat(rot, d.qpos[a + 3:a + 7])
+        r = rot.reshape(3, 3)
+        phi, theta, psi = rotation_to_euler(r)
+        vb = r.T @ d.qvel[v:v + 3]
+        p, q, rr = d.qvel[v + 3:v + 6]
         x, y, z = d.qpos[a:a + 3]
         return VehicleState(float(d.time), float(x), float(y), float(z), phi, theta, psi,
-                            float(vb[0]), float(vb[1]), float(vb[2]), float(p), float(q), float(r),
+                            float(vb[0]), float(vb[1]), float(vb[2]), float(p), float(q), float(rr),
                             self.fin.command_rad, self.fin.angle_rad)
 
     def forward(self) -> None:

@@ -1,0 +1,143 @@
+"""The native plant: remus_native.c compiled against the MuJoCo headers in the installed wheel,
+loaded with ctypes, and the parameter layout it reads from the model.
+
+The library is built on first use (about 0.3 s with gcc -O2) into a cache folder keyed by the
+source, the MuJoCo version and the compiler flags: ``$AUV_SIM_CACHE``, else
+``$XDG_CACHE_HOME/auv-sim``, else ``~/.cache/auv-sim``. Loading checks that the headers it was
+compiled against are the running MuJoCo's (``mjVERSION_HEADER`` against ``mj_version()``).
+Without a C compiler the plant falls back to the NumPy backend and says why.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+SOURCE = Path(__file__).with_name("remus_native.c")
+NUMERIC = "auv_sim_remus"
+MAGIC, LAYOUT = 20261213.0, 1.0
+# header slots (remus_native.c, enum H_*)
+(H_MAGIC, H_LAYOUT, H_BACKEND, H_CORIOLIS, H_ADDED_MASS, H_BODY, H_DOF, H_NPAIRS, H_BUOYANCY,
+ H_COMBINED, H_PAIRS, H_MA, H_GAIN, H_RCB, H_SIZE, H_COUNT) = range(16)
+# mjData.userdata slots (enum U_*)
+U_FIN, U_FIN_CMD, U_RUDDER, U_CURRENT, U_DIST, U_FIN_LIMIT, U_FIN_TAU, U_FIN_RATE, U_COUNT = (
+    0, 1, 2, 3, 6, 12, 13, 14, 15)
+BACKEND_NATIVE, BACKEND_PYTHON = 1.0, 0.0
+CFLAGS = ["-O2", "-fPIC", "-shared", "-std=c11", "-fno-fast-math"]
+PASSIVE = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)
+
+
+class NativeUnavailable(RuntimeError):
+    """The native library cannot be built or loaded here; the message says why."""
+
+
+def cache_dir() -> Path:
+    if os.environ.get("AUV_SIM_CACHE"):
+        return Path(os.environ["AUV_SIM_CACHE"])
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "auv-sim"
+
+
+def _mujoco_dir() -> Path:
+    return Path(mujoco.__file__).parent
+
+
+def _compiler() -> str:
+    cc = os.environ.get("CC") or shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")
+    if not cc:
+        raise NativeUnavailable("no C compiler found (set CC, or install gcc); the native plant needs one "
+                                "once to build auv_sim/vehicle/remus_native.c")
+    return cc
+
+
+def build(force: bool = False) -> Path:
+    """Compile the library into the cache (once per source, MuJoCo version and flags); its path."""
+    mj = _mujoco_dir()
+    libs = sorted(mj.glob("libmujoco.so*")) or sorted(mj.glob("libmujoco*.dylib"))
+    if not libs or not (mj / "include" / "mujoco" / "mujoco.h").exists():
+        raise NativeUnavailable(f"the mujoco package at {mj} has no headers or library to build against")
+    key = hashlib.sha256(SOURCE.read_bytes() + mujoco.__version__.encode() + " ".join(CFLAGS).encode()
+                         + sys.platform.encode()).hexdigest()[:16]
+    out = cache_dir() / f"remus_native-{mujoco.__version__}-{key}.so"
+    if out.exists() and not force:
+        return out
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.part")
+    cmd = [_compiler(), *CFLAGS, f"-I{mj / 'include'}", str(SOURCE), "-o", str(tmp), str(libs[0]),
+           f"-Wl,-rpath,{mj}", "-lm"]
+    try:
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+    except OSError as e:
+        raise NativeUnavailable(f"cannot run the C compiler {cmd[0]}: {e}") from None
+    if res.returncode != 0:
+        tmp.unlink(missing_ok=True)
+        raise NativeUnavailable(f"compiling {SOURCE.name} failed: {res.stderr.strip()[:400]}")
+    os.replace(tmp, out)
+    return out
+
+
+@functools.cache
+def library() -> ctypes.CDLL:
+    """The loaded native library (built if needed), ABI-checked against the running MuJoCo."""
+    lib = ctypes.CDLL(str(build()))
+    lib.auv_header_version.restype = ctypes.c_int
+    if lib.auv_header_version() != mujoco.mj_version():
+        raise NativeUnavailable(f"native library built for MuJoCo headers {lib.auv_header_version()}, "
+                                f"running MuJoCo {mujoco.mj_version()}: delete {cache_dir()} to rebuild")
+    lib.auv_userdata_size.restype = ctypes.c_int
+    assert lib.auv_userdata_size() == U_COUNT
+    lib.auv_step.restype = ctypes.c_int
+    lib.auv_step.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, ctypes.c_double,
+                             ctypes.c_void_p, ctypes.c_void_p]
+    lib.auv_set_python_hook.argtypes = [ctypes.c_void_p]
+    lib.auv_set_python_hook.restype = None
+    return lib
+
+
+def passive_callback():
+    """The C function auv_passive as a ctypes function pointer for mujoco.set_mjcb_passive."""
+    return PASSIVE(ctypes.cast(library().auv_passive, ctypes.c_void_p).value)
+
+
+def available() -> tuple[bool, str]:
+    """(True, "") if the native library loads here, else (False, why)."""
+    try:
+        library()
+    except (NativeUnavailable, OSError) as e:
+        return False, str(e)
+    return True, ""
+
+
+def pack_parameters(hydro, *, backend: float, body: int, dof: int, buoyancy_n: float, r_cb,
+                    ma_gain: np.ndarray) -> np.ndarray:
+    """The model's parameter block: header, then the combined-force matrix, pair indices, M_A,
+    the added-mass gain M_A (M_RB + M_A)^-1 and the CB position (remus_native.c reads it)."""
+    comb = np.ascontiguousarray(hydro._combined, dtype=float)
+    pairs = np.concatenate((hydro._pi, hydro._pj)).astype(float)
+    blocks = [comb.ravel(), pairs, hydro.M_A.ravel(), np.asarray(ma_gain, float).ravel(), np.asarray(r_cb, float)]
+    header = np.zeros(H_COUNT)
+    offsets, at = [], H_COUNT
+    for b in blocks:
+        offsets.append(at)
+        at += b.size
+    header[[H_MAGIC, H_LAYOUT, H_BACKEND]] = MAGIC, LAYOUT, backend
+    header[H_CORIOLIS] = float(hydro.effects.added_mass_coriolis)
+    header[H_ADDED_MASS] = float(hydro.effects.added_mass)
+    header[[H_BODY, H_DOF, H_NPAIRS, H_BUOYANCY]] = body, dof, len(hydro._pi), buoyancy_n
+    header[[H_COMBINED, H_PAIRS, H_MA, H_GAIN, H_RCB]] = offsets
+    header[H_SIZE] = at
+    return np.concatenate([header, *blocks])
+
+
+def parameter_size(hydro) -> int:
+    n_pairs = len(hydro._pi)
+    return H_COUNT + 6 * (9 + n_pairs) + 2 * n_pairs + 36 + 36 + 3

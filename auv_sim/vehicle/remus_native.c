@@ -1,0 +1,193 @@
+/* auv-sim native plant: Prestero's hydrodynamics as MuJoCo's passive callback, and a stepping loop.
+ *
+ * The same forces as auv_sim/vehicle/plant.py (RemusPlant._passive, the readable NumPy reference),
+ * computed from nothing but what MuJoCo passes: the coefficients live in the model (custom numeric
+ * "auv_sim_remus", written when the plant is built; layout in auv_sim/vehicle/native.py) and the
+ * per-vehicle inputs in the data (mjData.userdata: fin, rudder, current, disturbance, fin state).
+ * So any mjData of the model, a copy of the model, mujoco.rollout and several threads all work,
+ * and models without that numeric are ignored. SNAME: world NED, body FRD.
+ */
+#include <math.h>
+#include <string.h>
+
+#include <mujoco/mujoco.h>
+
+#define AUV_MAGIC 20261213.0
+#define AUV_LAYOUT 1.0
+
+/* numeric header, then blocks at the offsets the header gives (doubles) */
+enum {
+  H_MAGIC, H_LAYOUT, H_BACKEND, H_CORIOLIS, H_ADDED_MASS, H_BODY, H_DOF, H_NPAIRS, H_BUOYANCY,
+  H_COMBINED, H_PAIRS, H_MA, H_GAIN, H_RCB, H_SIZE, H_COUNT
+};
+/* mjData.userdata */
+enum {
+  U_FIN, U_FIN_CMD, U_RUDDER, U_CURRENT, U_DIST = U_CURRENT + 3, U_FIN_LIMIT = U_DIST + 6, U_FIN_TAU,
+  U_FIN_RATE, U_COUNT
+};
+#define NFEAT_FIXED 9 /* nu|nu| (6) + u^2 ds + u^2 dr + 1 */
+#define MAX_PAIRS 32
+
+static void (*python_hook)(const mjModel*, mjData*) = NULL;
+
+void auv_set_python_hook(void (*hook)(const mjModel*, mjData*)) { python_hook = hook; }
+int auv_header_version(void) { return mjVERSION_HEADER; }
+int auv_userdata_size(void) { return U_COUNT; }
+
+/* The model's parameter block, or NULL if the model is not an auv-sim REMUS plant. */
+static const mjtNum* params(const mjModel* m) {
+  int id = mj_name2id(m, mjOBJ_NUMERIC, "auv_sim_remus");
+  if (id < 0 || m->numeric_size[id] < H_COUNT) return NULL;
+  const mjtNum* p = m->numeric_data + m->numeric_adr[id];
+  if (p[H_MAGIC] != AUV_MAGIC || p[H_LAYOUT] != AUV_LAYOUT || p[H_SIZE] != m->numeric_size[id]) return NULL;
+  if (m->nuserdata < U_COUNT) return NULL;
+  return p;
+}
+
+static void cross(const mjtNum a[3], const mjtNum b[3], mjtNum out[3]) {
+  out[0] = a[1] * b[2] - a[2] * b[1];
+  out[1] = a[2] * b[0] - a[0] * b[2];
+  out[2] = a[0] * b[1] - a[1] * b[0];
+}
+
+static void native_passive(const mjModel* m, mjData* d, const mjtNum* p) {
+  int body = (int)p[H_BODY], v0 = (int)p[H_DOF], np = (int)p[H_NPAIRS];
+  const mjtNum* comb = p + (int)p[H_COMBINED];
+  const mjtNum* pairs = p + (int)p[H_PAIRS];
+  const mjtNum* ma = p + (int)p[H_MA];
+  const mjtNum* gain = p + (int)p[H_GAIN];
+  const mjtNum* rcb = p + (int)p[H_RCB];
+  const mjtNum* u = d->userdata;
+  const mjtNum* rot = d->xmat + 9 * body; /* row-major body-to-world */
+  const mjtNum* omega = d->qvel + v0 + 3;
+  mjtNum vw[3], vrel[3], nu[6], feats[NFEAT_FIXED + MAX_PAIRS], tau_b[6], tau[6];
+  int nf = 6 + np + 3;
+
+  for (int i = 0; i < 3; i++) vw[i] = d->qvel[v0 + i] - u[U_CURRENT + i];
+  for (int i = 0; i < 3; i++) vrel[i] = rot[i] * vw[0] + rot[3 + i] * vw[1] + rot[6 + i] * vw[2];
+  for (int i = 0; i < 3; i++) { nu[i] = vrel[i]; nu[3 + i] = omega[i]; }
+
+  /* drag, lift, fins and propulsion as one matrix over the features (Hydrodynamics.force) */
+  for (int i = 0; i < 6; i++) feats[i] = nu[i] * fabs(nu[i]);
+  for (int k = 0; k < np; k++) feats[6 + k] = nu[(int)pairs[k]] * nu[(int)pairs[np + k]];
+  mjtNum uu = nu[0] * nu[0];
+  feats[6 + np] = uu * u[U_FIN];
+  feats[7 + np] = uu * u[U_RUDDER];
+  feats[8 + np] = 1.0;
+  for (int i = 0; i < 6; i++) {
+    mjtNum s = 0;
+    for (int j = 0; j < nf; j++) s += comb[i * nf + j] * feats[j];
+    tau_b[i] = s;
+  }
+  if (p[H_CORIOLIS] != 0) { /* -C_A(nu) nu = [a x w; a x v + b x w], h = M_A nu (Fossen 2011, eq. 6.43) */
+    mjtNum h[6], t1[3], t2[3];
+    for (int i = 0; i < 6; i++) {
+      mjtNum s = 0;
+      for (int j = 0; j < 6; j++) s += ma[i * 6 + j] * nu[j];
+      h[i] = s;
+    }
+    cross(h, nu + 3, t1);
+    tau_b[0] += t1[0]; tau_b[1] += t1[1]; tau_b[2] += t1[2];
+    cross(h, nu, t1);
+    cross(h + 3, nu + 3, t2);
+    tau_b[3] += t1[0] + t2[0]; tau_b[4] += t1[1] + t2[1]; tau_b[5] += t1[2] + t2[2];
+  }
+  for (int i = 0; i < 6; i++) tau_b[i] += u[U_DIST + i];
+  if (p[H_ADDED_MASS] != 0) { /* body-frame velocity derivative = R^T a_world - omega x v */
+    mjtNum wxv[3];
+    cross(omega, vrel, wxv);
+    for (int i = 0; i < 6; i++) tau_b[i] -= ma[i * 6] * -wxv[0] + ma[i * 6 + 1] * -wxv[1] + ma[i * 6 + 2] * -wxv[2];
+  }
+  if (p[H_BUOYANCY] != 0) { /* buoyancy B at the CB, world -z */
+    mjtNum fb[3], mb[3];
+    for (int i = 0; i < 3; i++) fb[i] = rot[6 + i] * -p[H_BUOYANCY];
+    cross(rcb, fb, mb);
+    for (int i = 0; i < 3; i++) { tau_b[i] += fb[i]; tau_b[3 + i] += mb[i]; }
+  }
+  for (int i = 0; i < 3; i++) {
+    tau[i] = rot[3 * i] * tau_b[0] + rot[3 * i + 1] * tau_b[1] + rot[3 * i + 2] * tau_b[2];
+    tau[3 + i] = tau_b[3 + i];
+  }
+  if (p[H_ADDED_MASS] != 0) { /* exact added mass: f = tau - M_A (M_RB + M_A)^-1 (tau + applied - bias) */
+    mjtNum bias[6], total[6], bodyf[6], corr[6];
+    mj_rne(m, d, 0, bias); /* the free joint is the only one: nv == 6 (checked when the plant is built) */
+    for (int i = 0; i < 6; i++) total[i] = tau[i] + d->qfrc_applied[v0 + i] - bias[i];
+    for (int i = 0; i < 3; i++) {
+      bodyf[i] = rot[i] * total[0] + rot[3 + i] * total[1] + rot[6 + i] * total[2];
+      bodyf[3 + i] = total[3 + i];
+    }
+    for (int i = 0; i < 6; i++) {
+      mjtNum s = 0;
+      for (int j = 0; j < 6; j++) s += gain[i * 6 + j] * bodyf[j];
+      corr[i] = s;
+    }
+    for (int i = 0; i < 3; i++) {
+      tau[i] -= rot[3 * i] * corr[0] + rot[3 * i + 1] * corr[1] + rot[3 * i + 2] * corr[2];
+      tau[3 + i] -= corr[3 + i];
+    }
+  }
+  for (int i = 0; i < 6; i++) d->qfrc_passive[v0 + i] += tau[i];
+}
+
+/* The process-wide mjcb_passive: native plants here, NumPy-backend plants through the Python hook. */
+void auv_passive(const mjModel* m, mjData* d) {
+  const mjtNum* p = params(m);
+  if (!p) return;
+  if (p[H_BACKEND] == 1.0) {
+    native_passive(m, d, p);
+  } else if (python_hook) {
+    python_hook(m, d);
+  }
+}
+
+/* The stern plane over one physics step of dt (FinActuator.update): first-order lag held exactly,
+ * optional rate limit, symmetric saturation; the command is clipped to the limit first. */
+static void fin_update(mjtNum* u, mjtNum cmd, mjtNum dt) {
+  mjtNum lim = u[U_FIN_LIMIT], tau = u[U_FIN_TAU], rate = u[U_FIN_RATE];
+  mjtNum target = cmd < -lim ? -lim : (cmd > lim ? lim : cmd);
+  mjtNum step = tau > 0 ? (target - u[U_FIN]) * (1.0 - exp(-dt / tau)) : target - u[U_FIN];
+  if (rate > 0) {
+    mjtNum dmax = rate * dt;
+    step = step < -dmax ? -dmax : (step > dmax ? dmax : step);
+  }
+  mjtNum a = u[U_FIN] + step;
+  u[U_FIN] = a < -lim ? -lim : (a > lim ? lim : a);
+  u[U_FIN_CMD] = cmd;
+}
+
+static int resets(const mjData* d) {
+  return d->warning[mjWARN_BADQPOS].number + d->warning[mjWARN_BADQVEL].number +
+         d->warning[mjWARN_BADQACC].number;
+}
+
+/* Advance n physics steps with the stern plane commanded to fin_cmd. If log is not NULL, row i
+ * (stride 2 + nq + nv) receives [time, qpos, qvel, fin_cmd, fin] after step i; with the fin applied
+ * in that step. Stops at the first step after which MuJoCo reset the data or the state is not
+ * finite, leaving the state before that step in last_good ([time, qpos, qvel]). Returns the number
+ * of good steps (n when all went well). */
+int auv_step(const mjModel* m, mjData* d, int n, mjtNum fin_cmd, mjtNum* log, mjtNum* last_good) {
+  int nq = m->nq, nv = m->nv, stride = 3 + nq + nv;
+  int native = params(m) != NULL;
+  mjtNum dt = m->opt.timestep;
+  for (int i = 0; i < n; i++) {
+    int before = resets(d);
+    last_good[0] = d->time;
+    memcpy(last_good + 1, d->qpos, sizeof(mjtNum) * nq);
+    memcpy(last_good + 1 + nq, d->qvel, sizeof(mjtNum) * nv);
+    if (native) fin_update(d->userdata, fin_cmd, dt);
+    mj_step(m, d);
+    int bad = resets(d) != before;
+    for (int j = 0; j < nq && !bad; j++) bad = !isfinite(d->qpos[j]);
+    for (int j = 0; j < nv && !bad; j++) bad = !isfinite(d->qvel[j]);
+    if (bad) return i;
+    if (log) {
+      mjtNum* row = log + (size_t)i * stride;
+      row[0] = d->time;
+      memcpy(row + 1, d->qpos, sizeof(mjtNum) * nq);
+      memcpy(row + 1 + nq, d->qvel, sizeof(mjtNum) * nv);
+      row[1 + nq + nv] = native ? d->userdata[U_FIN_CMD] : 0;
+      row[2 + nq + nv] = native ? d->userdata[U_FIN] : 0;
+    }
+  }
+  return n;
+}
