@@ -125,7 +125,7 @@ def test_models_that_are_not_plants_are_ignored():
         for _ in range(10):
             mujoco.mj_step(m, d)
         assert not d.qfrc_passive.any()
-        assert d.qpos[2] == pytest.approx(-0.5 * 9.81 * (10 * m.opt.timestep) ** 2, rel=0.1)  # free fall
+        assert d.qpos[2] == pytest.approx(-9.81 * m.opt.timestep**2 * 55, rel=1e-9)  # free fall, semi-implicit Euler
 
 
 def test_a_control_period_is_one_native_call_with_a_log():
