@@ -154,10 +154,16 @@ class Controller(ABC):
         if x.shape != (4,) or not np.isfinite(x).all() or not math.isfinite(depth_cmd_m):
             raise ValueError(f"{self.name}: non-finite or malformed input at t = {t_s:.3f} s: "
                              f"x = {x}, depth command = {depth_cmd_m}")
-        u = float(self._step(t_s, x, float(depth_cmd_m)))
+        return self.control(t_s, x, float(depth_cmd_m))
+
+    def control(self, t_s: float, x: np.ndarray, depth_cmd_m: float) -> float:
+        """:meth:`step` for a caller that has checked its input (a finite float64 4-vector and a finite
+        float command): the closed loop, once per control period."""
+        u = float(self._step(t_s, x, depth_cmd_m))
         if not math.isfinite(u):
             raise FloatingPointError(f"{self.name}: non-finite fin command at t = {t_s:.3f} s")
-        return min(max(u, -self.fin_limit_rad), self.fin_limit_rad)
+        lim = self.fin_limit_rad
+        return -lim if u < -lim else (lim if u > lim else u)
 
     def telemetry(self) -> dict[str, float]:
         """Internal signals for recordings (reference depth, gain norms, ...)."""

@@ -14,9 +14,9 @@ from __future__ import annotations
 import math
 import warnings
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
-from scipy.optimize import brentq
 
 from auv_sim.common.step_response import StepMetrics, step_metrics
 from auv_sim.vehicle.linear import LinearModel, zoh
@@ -127,6 +127,8 @@ def placed(model: LinearModel, zeta: float, omega: float, step_m: float = 2.0,
 
 def _zeta_for_overshoot(model: LinearModel, omega: float, target_pct: float, step_m: float,
                         shape: tuple[float, float]) -> float:
+    from scipy.optimize import brentq  # here, not at import: scipy.optimize costs 0.4 s to import
+
     lo, hi = 0.2, 0.999
 
     def excess(z: float) -> float:
@@ -161,8 +163,8 @@ def design(model: LinearModel, *, step_m: float = 2.0, overshoot_pct: float = 2.
     key = (model.A.tobytes(), model.B.tobytes(), step_m, overshoot_pct, rise_time_s, settling_time_s,
            fin_lim, pitch_limit_rad)
     if key not in _CACHE:
-        _CACHE[key] = _design(model, step_m, overshoot_pct, rise_time_s, settling_time_s, fin_lim,
-                              pitch_limit_rad)
+        _CACHE[key] = _cached_on_disk(key, lambda: _design(model, step_m, overshoot_pct, rise_time_s,
+                                                           settling_time_s, fin_lim, pitch_limit_rad))
     rm = _CACHE[key]
     if not rm.meets_targets:
         if strict:
@@ -174,7 +176,41 @@ def design(model: LinearModel, *, step_m: float = 2.0, overshoot_pct: float = 2.
 _CACHE: dict = {}
 
 
+def _cached_on_disk(key: tuple, compute) -> ReferenceModel:
+    """A design from the user cache (auv_sim.common.cache), keyed by its inputs and this module's
+    source, or computed and stored there (a design takes about 0.7 s; loading it, milliseconds)."""
+    import hashlib
+    import json
+    from dataclasses import asdict
+
+    from auv_sim.common.atomic import atomic_path
+    from auv_sim.common.cache import cache_dir
+
+    digest = hashlib.sha256(repr(key).encode() + Path(__file__).read_bytes()).hexdigest()[:24]
+    path = cache_dir() / "designs" / f"{digest}.npz"
+    try:
+        with np.load(path) as z:
+            meta = json.loads(str(z["meta"]))
+            return ReferenceModel(z["Am"], z["Bm"], z["K"], meta["kz"], meta["name"], meta["step_m"],
+                                  StepMetrics(*meta["metrics"]), meta["peak_fin_rad"], meta["peak_pitch_rad"],
+                                  tuple(meta["erzberger"]), meta["meets_targets"], meta["message"], z["poles"])
+    except (OSError, KeyError, ValueError, TypeError):
+        pass
+    rm = compute()
+    meta = {"kz": rm.kz, "name": rm.name, "step_m": rm.step_m, "metrics": list(asdict(rm.metrics).values()),
+            "peak_fin_rad": rm.peak_fin_rad, "peak_pitch_rad": rm.peak_pitch_rad,
+            "erzberger": list(rm.erzberger_residuals), "meets_targets": rm.meets_targets, "message": rm.message}
+    try:
+        with atomic_path(path) as tmp, tmp.open("wb") as f:
+            np.savez(f, Am=rm.Am, Bm=rm.Bm, K=rm.K, poles=rm.poles, meta=json.dumps(meta))
+    except OSError:
+        pass  # a cache that cannot be written only costs time
+    return rm
+
+
 def _design(model, step_m, overshoot_pct, rise_time_s, settling_time_s, fin_lim, pitch_limit_rad):
+    from scipy.optimize import brentq  # here, not at import: scipy.optimize costs 0.4 s to import
+
     shape = DEFAULT_SHAPE
 
     def at(omega: float) -> ReferenceModel:

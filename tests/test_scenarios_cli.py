@@ -122,14 +122,14 @@ def test_interrupted_run_still_leaves_a_valid_recording(tmp_path, monkeypatch):
     from auv_sim.experiments.closed_loop import RunInterrupted
     from auv_sim.vehicle.linear_plant import LinearPlant
 
-    step = LinearPlant.step
+    advance = LinearPlant.advance
 
     def impatient(self, *a, **k):
         if self.t > 2.0:
             raise KeyboardInterrupt
-        return step(self, *a, **k)
+        return advance(self, *a, **k)
 
-    monkeypatch.setattr(LinearPlant, "step", impatient)
+    monkeypatch.setattr(LinearPlant, "advance", impatient)
     with pytest.raises(RunInterrupted) as e:
         run_scenario(S.load("mrac-sine-linear"), record_path=tmp_path / "cut.rrd")
     assert 200 < len(e.value.partial["t"]) < 300

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..common.interrupts import deferred_signals, raise_if_interrupted
-from ..vehicle.linear import zoh
+from ..vehicle.linear import zoh, zoh_response
 from ..vehicle.plant import PlantDiverged
 from .signals import DepthCommand, Disturbances
 
@@ -73,18 +73,15 @@ class RunResult:
         return self.signals[key]
 
 
-def _quat(s) -> tuple[float, float, float, float]:
-    from ..vehicle.plant import euler_to_quat
-
-    return tuple(euler_to_quat(s.phi, s.theta, s.psi))
-
-
 def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float, *,
                     disturbances: Disturbances = Disturbances(), reference=None,
                     start_depth_m: float = 0.0, initial: dict | None = None,
                     envelope: Envelope = Envelope(), progress=None) -> RunResult:
     """Run ``controller`` on ``plant`` for ``duration_s`` (s) from ``plant.reset(depth_m=start_depth_m,
-    **initial)``. ``reference`` (a ReferenceModel) gives the depth_ref signal used by the metrics."""
+    **initial)``. ``reference`` (a ReferenceModel) gives the depth_ref signal used by the metrics.
+
+    One plant call per control period (the plant logs every physics step into a preallocated
+    array); the named signals are derived from that log once, at the end."""
     dt = plant.timestep_s
     ratio = controller.period_s / dt
     n_sub = int(round(ratio))
@@ -94,89 +91,131 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
     if not (duration_s > 0 and math.isfinite(duration_s)):
         raise ValueError(f"duration_s must be positive, got {duration_s!r}")
     n = int(round(duration_s / dt))
-    rows = {k: np.full(n + 1, np.nan) for k in SIGNALS}
-    quat = np.full((n + 1, 4), np.nan)
+    n_ctrl = n // n_sub + 1
+    raw = np.empty((n + 1, plant.LOG_WIDTH))
+    u_log = np.empty(n_ctrl)       # the controller's command, held over its period
+    ref_log = np.full(n_ctrl, np.nan)
     tele: dict[str, np.ndarray] = {}
-    if reference is not None:
-        phi_r, gam_r = zoh(reference.Am, reference.Bm, dt)
-    x_ref = np.zeros(4)
-    fin_m = _fin_moment(plant) if disturbances.sine_where == "pitch-moment" else 0.0  # N*m per rad
-    u_ctrl = 0.0
-    logged = 0  # rows fully written
-    cmd_range = [0.0, 0.0]  # lowest and highest depth commanded so far (relative to the start)
+    where = disturbances.sine_where if disturbances.sine_amplitude_deg else "none"
+    if where == "measurement":
+        where = "none"
+    plant.set_sine_input(math.radians(disturbances.sine_amplitude_deg), disturbances.sine_frequency_rad_s, where,
+                         _fin_moment(plant) if where == "pitch-moment" else 0.0)
+    logged, j = 0, 0  # rows fully written, control steps taken
+    lo = hi = 0.0  # lowest and highest depth commanded so far (relative to the start)
+    max_err, max_pitch = envelope.max_depth_error_m, envelope.max_pitch_rad
+    depth_plane, advance, control, measure = plant.depth_plane, plant.stepper(raw), controller.control, disturbances.measure
+    telemetry, reference_depth = controller.telemetry, controller.reference_depth
+    quiet = disturbances.is_quiet()
 
-    def partial(note: str) -> RunResult:
-        return RunResult({key: v[:logged] for key, v in rows.items()},
-                         {key: v[:logged] for key, v in tele.items()}, quat[:logged],
-                         controller.fin_limit_rad, start_depth_m, False, note)
-
-    def log(i: int, s, cmd: float) -> None:
-        r = rows
-        r["t"][i], r["x"][i], r["y"][i], r["z"][i] = s.t, s.x, s.y, s.z - start_depth_m
-        r["phi"][i], r["theta"][i], r["psi"][i] = s.phi, s.theta, s.psi
-        r["u"][i], r["w"][i], r["q"][i] = s.u, s.w, s.q
-        r["fin_cmd"][i], r["fin"][i], r["controller_cmd"][i] = s.fin_cmd, s.fin, u_ctrl
-        r["depth_cmd"][i], r["depth_ref"][i] = cmd, x_ref[2]
-        ref = controller.reference_depth()
-        r["ctrl_ref"][i] = np.nan if ref is None else ref
-        quat[i] = _quat(s)
-        for key, v in controller.telemetry().items():
-            tele.setdefault(key, np.full(n + 1, np.nan))[i] = v
+    def result(rows: int, complete: bool = True, note: str = "") -> RunResult:
+        return _result(plant, raw[:rows], u_log, ref_log, tele, n_sub, command, reference, dt, start_depth_m,
+                       controller.fin_limit_rad, complete, note)
 
     try:
         with deferred_signals():
-            s = plant.reset(depth_m=start_depth_m, **(initial or {}))
+            plant.reset(depth_m=start_depth_m, **(initial or {}))
             controller.reset()
             disturbances.reset()
-            for k in range(n + 1):
-                t = s.t
-                cmd = command(t)
-                if k % n_sub == 0:
-                    x_true = np.array([s.w, s.q, s.z - start_depth_m, s.theta])
-                    u_ctrl = controller.step(t, disturbances.measure(x_true, t), cmd)
-                log(k, s, cmd)
-                logged = k + 1
-                cmd_range[0], cmd_range[1] = min(cmd_range[0], cmd), max(cmd_range[1], cmd)
-                _check_envelope(s, start_depth_m, cmd_range, envelope)
-                if k == n:
-                    break
+            plant.log_state(raw[0])
+            logged = 1
+            k = 0
+            while True:
+                row = raw[k]
+                t = float(row[0])
+                w, q, z, theta = depth_plane(row)
+                cmd = float(command(t))
+                dz = z - start_depth_m
+                if not math.isfinite(w + q + dz + theta + cmd):
+                    raise ClosedLoopDiverged(f"non-finite state or command at t = {t:.3f} s: "
+                                             f"[w q z theta] = {[w, q, dz, theta]}, command {cmd}")
+                x = np.array((w, q, dz, theta))
+                u = control(t, x if quiet else measure(x, t), cmd)
+                u_log[j] = u
+                ref = reference_depth()
+                if ref is not None:
+                    ref_log[j] = ref
+                for key, v in telemetry().items():
+                    arr = tele.get(key)
+                    if arr is None:
+                        arr = tele[key] = np.full(n_ctrl, np.nan)
+                    arr[j] = v
+                j += 1
+                lo, hi = min(lo, cmd), max(hi, cmd)
+                if abs(theta) > max_pitch or lo - dz > max_err or dz - hi > max_err or k == n:
+                    break  # a departure is located to the physics step in _check_log below
                 raise_if_interrupted()
-                d = disturbances.sine_rad(t)
-                fin_cmd = u_ctrl + (d if disturbances.sine_where == "fin" else 0.0)
-                if disturbances.sine_where == "pitch-moment":
-                    plant.disturbance_body[4] = fin_m * d
-                if reference is not None:
-                    x_ref = phi_r @ x_ref + gam_r[:, 0] * cmd
-                s = plant.step(fin_cmd)
+                m = n_sub if k + n_sub <= n else n - k
+                advance(u, k + 1, m)
+                k += m
+                logged = k + 1
                 if progress is not None:
-                    progress(1)
+                    progress(m)
+            bad = _check_log(plant, raw[:logged], command, start_depth_m, envelope)
+            if bad is not None:
+                i, message = bad
+                logged = i + 1
+                raise LeftEnvelope(message)
     except LeftEnvelope as e:
-        raise LeftEnvelope(str(e), partial(str(e))) from None
+        raise LeftEnvelope(str(e), result(logged, False, str(e))) from None
     except (PlantDiverged, ClosedLoopDiverged, FloatingPointError) as e:
-        raise ClosedLoopDiverged(str(e), partial(str(e))) from e
+        raise ClosedLoopDiverged(str(e), result(logged, False, str(e))) from e
     except KeyboardInterrupt as e:
         status = getattr(e, "exit_status", 130)
-        raise RunInterrupted(partial(str(e) or "interrupted"), status, str(e) or "interrupted") from None
-    return RunResult(rows, tele, quat, controller.fin_limit_rad, start_depth_m)
+        note = str(e) or "interrupted"
+        raise RunInterrupted(result(logged, False, note), status, note) from None
+    return result(n + 1)
+
+
+def _check_log(plant, raw, command: DepthCommand, start_depth_m: float, env: Envelope):
+    """(first row index, message) where the run left its envelope or went non-finite, else None."""
+    s = plant.signals(raw)
+    cmd = command.at(s["t"])
+    lo = np.minimum.accumulate(np.minimum(cmd, 0.0))
+    hi = np.maximum.accumulate(np.maximum(cmd, 0.0))
+    dz = s["z"] - start_depth_m
+    beyond = np.maximum(lo - dz, dz - hi)
+    finite = np.isfinite(dz) & np.isfinite(s["theta"]) & np.isfinite(s["w"]) & np.isfinite(s["q"]) & np.isfinite(s["u"])
+    bad = ~finite | (np.abs(s["theta"]) > env.max_pitch_rad) | (beyond > env.max_depth_error_m)
+    if not bad.any():
+        return None
+    i = int(np.argmax(bad))
+    where = (f"t = {s['t'][i]:.2f} s: depth {s['z'][i]:.2f} m, pitch {math.degrees(s['theta'][i]):.1f} deg, "
+             f"u {s['u'][i]:.2f} m/s, fin {math.degrees(s['fin'][i]):.1f} deg")
+    if not finite[i]:
+        raise ClosedLoopDiverged(f"non-finite state at {where}")
+    if abs(s["theta"][i]) > env.max_pitch_rad:
+        return i, f"pitch beyond +-{math.degrees(env.max_pitch_rad):g} deg at {where}"
+    return i, (f"{beyond[i]:.1f} m beyond the commanded depths ({lo[i]:g} to {hi[i]:g} m from the start; "
+               f"limit {env.max_depth_error_m:g} m) at {where}")
+
+
+def _result(plant, raw, u_log, ref_log, tele, n_sub, command, reference, dt, start_depth_m, fin_limit_rad,
+            complete, note) -> RunResult:
+    """The named time histories of a (complete or partial) run, at the physics rate."""
+    n = len(raw)
+    s = plant.signals(raw)
+    held = np.minimum(np.arange(n) // n_sub, len(u_log) - 1)  # the control step each row belongs to
+    depth_cmd = command.at(s["t"])
+    signals = {k: s[k] for k in ("t", "x", "y", "phi", "theta", "psi", "u", "w", "q", "fin_cmd", "fin")}
+    signals["z"] = s["z"] - start_depth_m
+    signals["controller_cmd"] = u_log[held]
+    signals["depth_cmd"] = depth_cmd
+    signals["depth_ref"] = reference_depths(reference, depth_cmd, dt) if reference is not None else np.zeros(n)
+    signals["ctrl_ref"] = ref_log[held]
+    return RunResult({k: signals[k] for k in SIGNALS}, {k: v[held] for k, v in tele.items()}, s["quat"],
+                     fin_limit_rad, start_depth_m, complete, note)
+
+
+def reference_depths(reference, command: np.ndarray, dt: float) -> np.ndarray:
+    """The reference model's depth at every physics step under the (held) command, exact ZOH from
+    x_0 = 0 (as stepping it, x_{k+1} = Phi x_k + Gamma u_k; summed a block at a time)."""
+    phi, gam = zoh(reference.Am, reference.Bm, dt)
+    return zoh_response(phi, gam, command)[:, 2]
 
 
 def _fin_moment(plant) -> float:
+    """Pitch moment (N*m) per radian of stern plane at U: M_ds of the plant's coefficient set."""
     from ..vehicle.linear import depth_plane_derivatives
 
     return depth_plane_derivatives(plant.coefficients)["M_ds"]
-
-
-def _check_envelope(s, start_depth_m: float, cmd_range, env: Envelope) -> None:
-    vals = (s.z, s.theta, s.w, s.q, s.u)
-    where = (f"t = {s.t:.2f} s: depth {s.z:.2f} m, pitch {math.degrees(s.theta):.1f} deg, "
-             f"u {s.u:.2f} m/s, fin {math.degrees(s.fin):.1f} deg")
-    if not all(math.isfinite(v) for v in vals):
-        raise ClosedLoopDiverged(f"non-finite state at {where}")
-    if abs(s.theta) > env.max_pitch_rad:
-        raise LeftEnvelope(f"pitch beyond +-{math.degrees(env.max_pitch_rad):g} deg at {where}")
-    dz = s.z - start_depth_m
-    beyond = max(cmd_range[0] - dz, dz - cmd_range[1])
-    if beyond > env.max_depth_error_m:
-        raise LeftEnvelope(f"{beyond:.1f} m beyond the commanded depths "
-                           f"({cmd_range[0]:g} to {cmd_range[1]:g} m from the start; limit "
-                           f"{env.max_depth_error_m:g} m) at {where}")

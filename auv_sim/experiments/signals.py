@@ -44,6 +44,19 @@ class DepthCommand:
                 out = d
         return out
 
+    def at(self, t: np.ndarray) -> np.ndarray:
+        """The command at every time of ``t`` (s), vectorised; equal to calling it at each."""
+        t = np.asarray(t, dtype=float)
+        if self.kind == "step":
+            return np.where(t >= self.time_s - 1e-12, float(self.size_m), 0.0)
+        if self.kind == "ramp":
+            return np.copysign(np.minimum(abs(self.size_m), np.maximum(0.0, t - self.time_s) * self.rate_m_s),
+                               self.size_m)
+        out = np.zeros_like(t)
+        for ts, d in sorted(self.steps):
+            out = np.where(t >= ts - 1e-12, float(d), out)
+        return out
+
     @property
     def step_time_s(self) -> float:
         """When the (first) change of command happens, where step metrics start."""
@@ -87,6 +100,11 @@ class Disturbances:
     def reset(self) -> None:
         """Restart the noise sequence from ``seed`` (every run starts here, so runs repeat exactly)."""
         object.__setattr__(self, "_rng", np.random.default_rng(self.seed))
+
+    def is_quiet(self) -> bool:
+        """True when :meth:`measure` returns the state unchanged (no noise, no sinusoid on pitch)."""
+        return not (self.noise_depth_m or self.noise_pitch_deg or
+                    (self.sine_where == "measurement" and self.sine_amplitude_deg))
 
     def sine_rad(self, t: float) -> float:
         return math.radians(self.sine_amplitude_deg) * math.sin(self.sine_frequency_rad_s * t)

@@ -51,6 +51,35 @@ def zoh(a: np.ndarray, b: np.ndarray, period_s: float) -> tuple[np.ndarray, np.n
     return e[:n, :n], e[:n, n:]
 
 
+def zoh_response(phi: np.ndarray, gam: np.ndarray, u: np.ndarray, block: int = 64) -> np.ndarray:
+    """States x_0 .. x_{n-1} (rows) of x_{k+1} = phi x_k + gam u_k from x_0 = 0, for a scalar input
+    sequence u: the same sums as stepping the recursion, taken a block of steps at a time."""
+    u = np.asarray(u, dtype=float)
+    nx = phi.shape[0]
+    g = np.asarray(gam, dtype=float).reshape(nx)
+    powers = np.empty((block + 1, nx, nx))
+    powers[0] = np.eye(nx)
+    for i in range(1, block + 1):
+        powers[i] = phi @ powers[i - 1]
+    h = powers[:block] @ g  # h[i] = phi^i g
+    # toeplitz[j, i] = phi^(j-1-i) g for i < j: the input u_i's share of x_j within a block
+    j, i = np.indices((block, block))
+    toeplitz = np.where((i < j)[..., None], h[np.clip(j - 1 - i, 0, block - 1)], 0.0)
+    toeplitz = np.ascontiguousarray(toeplitz.transpose(1, 0, 2).reshape(block, block * nx))  # [i, (j, k)]
+    flat = powers[:block].reshape(block * nx, nx)
+    tail = np.ascontiguousarray(h[::-1].T)  # tail[:, i] = phi^(block-1-i) g: u_i's share of the next block's x_0
+    out = np.empty((len(u), nx))
+    x = np.zeros(nx)
+    for start in range(0, len(u), block):
+        ub = u[start:start + block]
+        m = len(ub)
+        if m < block:
+            ub = np.concatenate((ub, np.zeros(block - m)))
+        out[start:start + m] = ((flat @ x) + ub @ toeplitz).reshape(block, nx)[:m]
+        x = powers[block] @ x + tail @ ub
+    return out
+
+
 def depth_plane_derivatives(cs: CoefficientSet) -> dict[str, float]:
     """Eq. (4)'s linear derivatives from a set: a linear set directly, a nonlinear set at u = U.
 

@@ -14,9 +14,14 @@ from .actuator import FinActuator, FinConfig
 from .linear import LinearModel, zoh
 from .plant import PlantDiverged, VehicleState
 
+# The raw log row of LinearPlant.advance: [time, x, w, q, z, theta, fin command, fin].
+LOG_WIDTH = 8
+
 
 class LinearPlant:
     """x_dot = A x + B delta_s + E [Z_d, M_d] for x = [w, q, z, theta]."""
+
+    LOG_WIDTH = LOG_WIDTH
 
     def __init__(self, model: LinearModel, *, timestep_s: float = 0.01, fin: FinConfig | None = None):
         if not (timestep_s > 0 and math.isfinite(timestep_s)):
@@ -29,6 +34,7 @@ class LinearPlant:
         self._gam_fin, self._gam_d = gam[:, 0], gam[:, 1:]
         self.fin = FinActuator(fin if fin is not None else FinConfig(limit_rad=model.fin_limit_rad))
         self.disturbance_body = np.zeros(6)  # [X Y Z K M N]: only Z and M act on the depth plane
+        self.set_sine_input(0.0, 0.0, "none")
         self.reset()
 
     @property
@@ -39,6 +45,13 @@ class LinearPlant:
     def t(self) -> float:
         return self._t
 
+    def set_sine_input(self, amplitude_rad: float, frequency_rad_s: float, where: str = "fin",
+                       moment_per_rad: float = 0.0) -> None:
+        """The sinusoid of :meth:`RemusPlant.set_sine_input`, applied at every physics step."""
+        if where not in ("none", "fin", "pitch-moment"):
+            raise ValueError(f"sine input where {where!r} unknown; use none, fin or pitch-moment")
+        self._sine = (amplitude_rad, frequency_rad_s, where, moment_per_rad)
+
     def reset(self, *, u_mps=None, w_mps=0.0, q_rad_s=0.0, x_m=0.0, depth_m=0.0, theta_rad=0.0,
               fin_rad=0.0, phi_rad=0.0) -> VehicleState:
         self._t, self._xpos = 0.0, x_m
@@ -47,16 +60,54 @@ class LinearPlant:
         return self.state()
 
     def step(self, fin_cmd_rad: float, n_steps: int = 1) -> VehicleState:
-        for _ in range(n_steps):
+        self.advance(fin_cmd_rad, n_steps)
+        return self.state()
+
+    def advance(self, fin_cmd_rad: float, n_steps: int = 1, log: np.ndarray | None = None) -> None:
+        """``n_steps`` physics steps; row i of ``log`` (shape (n_steps, LOG_WIDTH)) gets the state after step i."""
+        amp, freq, where, moment = self._sine
+        for i in range(n_steps):
             before = self.x.copy()
-            fin = self.fin.update(fin_cmd_rad, self._dt)
+            cmd = fin_cmd_rad
+            if where != "none":
+                s = amp * math.sin(freq * self._t)
+                if where == "fin":
+                    cmd = fin_cmd_rad + s
+                else:
+                    self.disturbance_body[4] = moment * s
+            fin = self.fin.update(cmd, self._dt)
             self.x = self._phi @ self.x + self._gam_fin * fin + self._gam_d @ self.disturbance_body[[2, 4]]
             self._t += self._dt
             self._xpos += self.model.U * self._dt
             if not np.isfinite(self.x).all():
                 raise PlantDiverged(f"non-finite state at t = {self._t:.3f} s; last finite state "
                                     f"[w q z theta] = {before}")
-        return self.state()
+            if log is not None:
+                self.log_state(log[i])
+
+    def stepper(self, log: np.ndarray):
+        """``advance_rows(fin_cmd_rad, first_row, n_steps)`` logging into rows of ``log`` (as RemusPlant's)."""
+        def advance_rows(fin_cmd_rad: float, first_row: int, n_steps: int) -> None:
+            self.advance(fin_cmd_rad, n_steps, log[first_row:first_row + n_steps])
+
+        return advance_rows
+
+    def log_state(self, row: np.ndarray) -> None:
+        row[0], row[1] = self._t, self._xpos
+        row[2:6] = self.x
+        row[6], row[7] = self.fin.command_rad, self.fin.angle_rad
+
+    @staticmethod
+    def depth_plane(row: np.ndarray) -> tuple[float, float, float, float]:
+        return float(row[2]), float(row[3]), float(row[4]), float(row[5])
+
+    def signals(self, raw: np.ndarray) -> dict[str, np.ndarray]:
+        zero = np.zeros(len(raw))
+        half = raw[:, 5] / 2
+        return {"t": raw[:, 0], "x": raw[:, 1], "y": zero, "z": raw[:, 4], "phi": zero, "theta": raw[:, 5],
+                "psi": zero, "u": np.full(len(raw), self.model.U), "v": zero, "w": raw[:, 2], "p": zero,
+                "q": raw[:, 3], "r": zero, "fin_cmd": raw[:, 6], "fin": raw[:, 7],
+                "quat": np.stack([np.cos(half), zero, np.sin(half), zero], axis=1)}
 
     def state(self) -> VehicleState:
         w, q, z, th = self.x

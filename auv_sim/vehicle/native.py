@@ -22,6 +22,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from ..common.cache import cache_dir
+
 SOURCE = Path(__file__).with_name("remus_native.c")
 NUMERIC = "auv_sim_remus"
 MAGIC, LAYOUT = 20261213.0, 1.0
@@ -29,8 +31,9 @@ MAGIC, LAYOUT = 20261213.0, 1.0
 (H_MAGIC, H_LAYOUT, H_BACKEND, H_CORIOLIS, H_ADDED_MASS, H_BODY, H_DOF, H_NPAIRS, H_BUOYANCY,
  H_COMBINED, H_PAIRS, H_MA, H_GAIN, H_RCB, H_SIZE, H_COUNT) = range(16)
 # mjData.userdata slots (enum U_*)
-U_FIN, U_FIN_CMD, U_RUDDER, U_CURRENT, U_DIST, U_FIN_LIMIT, U_FIN_TAU, U_FIN_RATE, U_COUNT = (
-    0, 1, 2, 3, 6, 12, 13, 14, 15)
+(U_FIN, U_FIN_CMD, U_RUDDER, U_CURRENT, U_DIST, U_FIN_LIMIT, U_FIN_TAU, U_FIN_RATE, U_SINE_AMP, U_SINE_FREQ,
+ U_SINE_WHERE, U_SINE_MOMENT, U_COUNT) = (0, 1, 2, 3, 6, 12, 13, 14, 15, 16, 17, 18, 19)
+SINE_WHERE = {"none": 0.0, "fin": 1.0, "pitch-moment": 2.0}
 BACKEND_NATIVE, BACKEND_PYTHON = 1.0, 0.0
 CFLAGS = ["-O2", "-fPIC", "-shared", "-std=c11", "-fno-fast-math"]
 PASSIVE = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)
@@ -38,13 +41,6 @@ PASSIVE = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_void_p)
 
 class NativeUnavailable(RuntimeError):
     """The native library cannot be built or loaded here; the message says why."""
-
-
-def cache_dir() -> Path:
-    if os.environ.get("AUV_SIM_CACHE"):
-        return Path(os.environ["AUV_SIM_CACHE"])
-    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
-    return Path(base) / "auv-sim"
 
 
 def _mujoco_dir() -> Path:

@@ -145,6 +145,8 @@ class RemusPlant:
 
     ``backend``: "native" (default where a C compiler is available) or "numpy" (the reference)."""
 
+    LOG_WIDTH = LOG_WIDTH
+
     def __init__(self, coefficients: "str | Path | CoefficientSet" = "prestero-appb", *,
                  timestep_s: float = 0.01, fin: FinConfig | None = None,
                  current_ned_mps: tuple[float, float, float] = (0.0, 0.0, 0.0),
@@ -254,6 +256,29 @@ class RemusPlant:
     def current_ned_mps(self, value) -> None:
         self.data.userdata[native.U_CURRENT:native.U_CURRENT + 3] = np.asarray(value, dtype=float)
 
+    def set_sine_input(self, amplitude_rad: float, frequency_rad_s: float, where: str = "fin",
+                       moment_per_rad: float = 0.0) -> None:
+        """A sinusoid applied at every physics step from the step's start time t: amplitude_rad *
+        sin(frequency_rad_s * t) added to the fin command ("fin"), or times ``moment_per_rad`` (N*m
+        per rad) as the pitch moment ("pitch-moment"); "none" removes it."""
+        if where not in native.SINE_WHERE:
+            raise ValueError(f"sine input where {where!r} unknown; use one of {', '.join(native.SINE_WHERE)}")
+        ud = self.data.userdata
+        ud[native.U_SINE_AMP], ud[native.U_SINE_FREQ] = amplitude_rad, frequency_rad_s
+        ud[native.U_SINE_WHERE], ud[native.U_SINE_MOMENT] = native.SINE_WHERE[where], moment_per_rad
+
+    def _sine_command(self, fin_cmd_rad: float) -> float:
+        """The sinusoid at the current time, as remus_native.c applies it (for the Python loop)."""
+        ud = self.data.userdata
+        where = ud[native.U_SINE_WHERE]
+        if where == 0:
+            return fin_cmd_rad
+        s = float(ud[native.U_SINE_AMP]) * math.sin(float(ud[native.U_SINE_FREQ]) * self.data.time)
+        if where == 1:
+            return fin_cmd_rad + s
+        ud[native.U_DIST + 4] = float(ud[native.U_SINE_MOMENT]) * s
+        return fin_cmd_rad
+
     def reset(self, *, u_mps: float | None = None, w_mps: float = 0.0, q_rad_s: float = 0.0,
               x_m: float = 0.0, depth_m: float = 0.0, theta_rad: float = 0.0,
               fin_rad: float = 0.0, phi_rad: float = 0.0) -> VehicleState:
@@ -351,34 +376,52 @@ class RemusPlant:
         """:meth:`step` without building a state; row i of ``log`` (C-contiguous float64, shape
         (n_steps, LOG_WIDTH)) receives the raw state after step i: [time, qpos, qvel, fin
         command, fin]. One native call for all the steps (no Python per physics step)."""
-        if not self._stepping.acquire(blocking=False):
-            raise PlantMisuse("RemusPlant.step called from two threads at once; give each thread its own plant")
-        try:
-            if not passive.installed():
-                raise PlantMisuse("the mjcb_passive callback was replaced by someone else; the plant's "
-                                  "hydrodynamics would not run (mujoco.set_mjcb_passive elsewhere?)")
-            if not math.isfinite(fin_cmd_rad):
-                raise ValueError(f"fin command is not finite: {fin_cmd_rad!r}")
-            if log is not None and (log.shape != (n_steps, LOG_WIDTH) or not log.flags.c_contiguous
-                                    or log.dtype != np.float64):
-                raise ValueError(f"log must be a C-contiguous float64 array of shape ({n_steps}, {LOG_WIDTH})")
-            if self._lib is None:
-                with deferred_signals():
-                    self._python_steps(fin_cmd_rad, n_steps, log)
-            elif self.backend == "native":
-                self._native_steps(fin_cmd_rad, n_steps, log)
-            else:  # the C loop, with the forces computed in Python through the hook
-                with deferred_signals():
-                    self._native_steps(fin_cmd_rad, n_steps, log)
-        finally:
-            self._stepping.release()
+        if log is None:
+            log = np.empty((n_steps, LOG_WIDTH))
+        self.stepper(log)(fin_cmd_rad, 0, n_steps)
 
-    def _native_steps(self, fin_cmd_rad: float, n_steps: int, log) -> None:
-        done = self._lib.auv_step(self._addr[0], self._addr[1], n_steps, fin_cmd_rad,
-                                  None if log is None else log.ctypes.data, self._last_good.ctypes.data)
-        self._raise_callback_error()
-        if done < n_steps:
-            self._diverged()
+    def stepper(self, log: np.ndarray):
+        """A fast ``advance_rows(fin_cmd_rad, first_row, n_steps)`` that logs into rows
+        ``first_row .. first_row + n_steps - 1`` of ``log`` (checked once here): what the closed loop
+        calls once per control period."""
+        if log.ndim != 2 or log.shape[1] != LOG_WIDTH or not log.flags.c_contiguous or log.dtype != np.float64:
+            raise ValueError(f"log must be a C-contiguous float64 array of shape (rows, {LOG_WIDTH})")
+        rows, base, stride = log.shape[0], log.ctypes.data, LOG_WIDTH * log.itemsize
+        lock, installed, isfinite = self._stepping, passive.installed, math.isfinite
+        lib = self._lib
+        c_step = lib.auv_step if lib is not None else None
+        model_addr, data_addr = self._addr
+        last_good = self._last_good.ctypes.data
+        native_backend = self.backend == "native"
+
+        def advance_rows(fin_cmd_rad: float, first_row: int, n_steps: int) -> None:
+            if not lock.acquire(blocking=False):
+                raise PlantMisuse("RemusPlant.step called from two threads at once; give each thread its own plant")
+            try:
+                if not installed():
+                    raise PlantMisuse("the mjcb_passive callback was replaced by someone else; the plant's "
+                                      "hydrodynamics would not run (mujoco.set_mjcb_passive elsewhere?)")
+                if not isfinite(fin_cmd_rad):
+                    raise ValueError(f"fin command is not finite: {fin_cmd_rad!r}")
+                if not 0 <= first_row <= rows - n_steps:
+                    raise ValueError(f"rows {first_row}..{first_row + n_steps - 1} are outside the log of {rows} rows")
+                if c_step is None:
+                    with deferred_signals():
+                        self._python_steps(fin_cmd_rad, n_steps, log[first_row:first_row + n_steps])
+                    return
+                if native_backend:
+                    done = c_step(model_addr, data_addr, n_steps, fin_cmd_rad, base + first_row * stride, last_good)
+                else:  # the C loop, with the forces computed in Python through the hook
+                    with deferred_signals():
+                        done = c_step(model_addr, data_addr, n_steps, fin_cmd_rad, base + first_row * stride,
+                                      last_good)
+                    self._raise_callback_error()
+                if done < n_steps:
+                    self._diverged()
+            finally:
+                lock.release()
+
+        return advance_rows
 
     def _python_steps(self, fin_cmd_rad: float, n_steps: int, log) -> None:
         """The stepping loop without the native library (the NumPy backend's only path then)."""
@@ -388,7 +431,7 @@ class RemusPlant:
         for i in range(n_steps):
             lg[0], lg[1:1 + nq], lg[1 + nq:] = d.time, d.qpos, d.qvel
             before = [w.number for w in warnings_]
-            self.fin.update(fin_cmd_rad, dt)
+            self.fin.update(self._sine_command(fin_cmd_rad), dt)
             mujoco.mj_step(m, d)
             self._raise_callback_error()
             if [w.number for w in warnings_] != before or not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
@@ -411,6 +454,33 @@ class RemusPlant:
         row[1:1 + nq] = d.qpos
         row[1 + nq:1 + nq + self.model.nv] = d.qvel
         row[-2], row[-1] = self.fin.command_rad, self.fin.angle_rad
+
+    @staticmethod
+    def depth_plane(row: np.ndarray) -> tuple[float, float, float, float]:
+        """(w (m/s), q (rad/s), z (m, NED depth), theta (rad)) of a raw log row: the controller's input."""
+        _, _, _, depth, w0, x, y, z, vx, vy, vz, _, q = row[:13].tolist()
+        theta = math.asin(max(-1.0, min(1.0, 2.0 * (w0 * y - x * z))))
+        # body-frame heave = third row of R^T times the world velocity
+        w = 2.0 * (x * z + w0 * y) * vx + 2.0 * (y * z - w0 * x) * vy + (1.0 - 2.0 * (x * x + y * y)) * vz
+        return w, q, depth, theta
+
+    @staticmethod
+    def signals(raw: np.ndarray) -> dict[str, np.ndarray]:
+        """Named signals (SNAME, SI) of raw log rows, vectorised: t, x, y, z, phi, theta, psi, u, v, w,
+        p, q, r, fin_cmd, fin and quat ([w x y z], body to NED)."""
+        qw, qx, qy, qz = raw[:, 4], raw[:, 5], raw[:, 6], raw[:, 7]
+        r00 = 1 - 2 * (qy * qy + qz * qz)
+        r10, r20 = 2 * (qx * qy + qw * qz), 2 * (qx * qz - qw * qy)
+        r01, r11, r21 = 2 * (qx * qy - qw * qz), 1 - 2 * (qx * qx + qz * qz), 2 * (qy * qz + qw * qx)
+        r02, r12, r22 = 2 * (qx * qz + qw * qy), 2 * (qy * qz - qw * qx), 1 - 2 * (qx * qx + qy * qy)
+        vx, vy, vz = raw[:, 8], raw[:, 9], raw[:, 10]
+        return {
+            "t": raw[:, 0], "x": raw[:, 1], "y": raw[:, 2], "z": raw[:, 3],
+            "phi": np.arctan2(r21, r22), "theta": -np.arcsin(np.clip(r20, -1, 1)), "psi": np.arctan2(r10, r00),
+            "u": r00 * vx + r10 * vy + r20 * vz, "v": r01 * vx + r11 * vy + r21 * vz, "w": r02 * vx + r12 * vy + r22 * vz,
+            "p": raw[:, 11], "q": raw[:, 12], "r": raw[:, 13], "fin_cmd": raw[:, 14], "fin": raw[:, 15],
+            "quat": raw[:, 4:8],
+        }
 
     def state(self) -> VehicleState:
         """The state in SNAME units; attitude from qpos (after an RK4 step xmat holds the last stage's)."""

@@ -23,8 +23,9 @@ enum {
 /* mjData.userdata */
 enum {
   U_FIN, U_FIN_CMD, U_RUDDER, U_CURRENT, U_DIST = U_CURRENT + 3, U_FIN_LIMIT = U_DIST + 6, U_FIN_TAU,
-  U_FIN_RATE, U_COUNT
+  U_FIN_RATE, U_SINE_AMP, U_SINE_FREQ, U_SINE_WHERE, U_SINE_MOMENT, U_COUNT
 };
+/* U_SINE_WHERE: 0 none, 1 added to the fin command, 2 as the pitch moment that much fin gives */
 #define NFEAT_FIXED 9 /* nu|nu| (6) + u^2 ds + u^2 dr + 1 */
 #define MAX_PAIRS 32
 
@@ -36,7 +37,9 @@ int auv_userdata_size(void) { return U_COUNT; }
 
 /* The model's parameter block, or NULL if the model is not an auv-sim REMUS plant. */
 static const mjtNum* params(const mjModel* m) {
-  int id = mj_name2id(m, mjOBJ_NUMERIC, "auv_sim_remus");
+  int id = -1;
+  for (int i = 0; i < m->nnumeric && id < 0; i++) /* a plant's model has one or a few numerics */
+    if (strcmp(m->names + m->name_numericadr[i], "auv_sim_remus") == 0) id = i;
   if (id < 0 || m->numeric_size[id] < H_COUNT) return NULL;
   const mjtNum* p = m->numeric_data + m->numeric_adr[id];
   if (p[H_MAGIC] != AUV_MAGIC || p[H_LAYOUT] != AUV_LAYOUT || p[H_SIZE] != m->numeric_size[id]) return NULL;
@@ -160,7 +163,7 @@ static int resets(const mjData* d) {
          d->warning[mjWARN_BADQACC].number;
 }
 
-/* Advance n physics steps with the stern plane commanded to fin_cmd. If log is not NULL, row i
+/* Advance n physics steps with the stern plane commanded to fin_cmd (plus the sinusoid, if set). If log is not NULL, row i
  * (stride 2 + nq + nv) receives [time, qpos, qvel, fin_cmd, fin] after step i; with the fin applied
  * in that step. Stops at the first step after which MuJoCo reset the data or the state is not
  * finite, leaving the state before that step in last_good ([time, qpos, qvel]). Returns the number
@@ -174,7 +177,16 @@ int auv_step(const mjModel* m, mjData* d, int n, mjtNum fin_cmd, mjtNum* log, mj
     last_good[0] = d->time;
     memcpy(last_good + 1, d->qpos, sizeof(mjtNum) * nq);
     memcpy(last_good + 1 + nq, d->qvel, sizeof(mjtNum) * nv);
-    if (native) fin_update(d->userdata, fin_cmd, dt);
+    if (native) {
+      mjtNum* u = d->userdata;
+      mjtNum cmd = fin_cmd;
+      if (u[U_SINE_WHERE] != 0) { /* the same arithmetic as Disturbances.sine_rad, at the step's start */
+        mjtNum s = u[U_SINE_AMP] * sin(u[U_SINE_FREQ] * d->time);
+        if (u[U_SINE_WHERE] == 1) cmd = fin_cmd + s;
+        else u[U_DIST + 4] = u[U_SINE_MOMENT] * s;
+      }
+      fin_update(u, cmd, dt);
+    }
     mj_step(m, d);
     int bad = resets(d) != before;
     for (int j = 0; j < nq && !bad; j++) bad = !isfinite(d->qpos[j]);

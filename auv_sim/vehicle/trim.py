@@ -10,9 +10,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from scipy.optimize import fsolve
-
-from .coefficients import CoefficientSet
+from .coefficients import CoefficientError, CoefficientSet
 
 
 @dataclass(frozen=True)
@@ -26,7 +24,21 @@ class Trim:
 
 def level_trim(cs: CoefficientSet) -> Trim:
     """Solve X = Z = M = 0 with q = 0 and z_dot = -u sin(theta) + w cos(theta) = 0 (Prestero's
-    vertical-plane equations), then the roll that balances K_prop (small-coupling approximation)."""
+    vertical-plane equations), then the roll that balances K_prop (small-coupling approximation).
+    The solution is kept in the user cache, keyed by the set's values (scipy.optimize alone costs
+    0.4 s to import)."""
+    from pathlib import Path
+
+    from ..common.cache import memo_json
+
+    key = repr(sorted(cs.values().items()))
+    return Trim(*memo_json("trim", key, lambda: list(_solve_trim(cs).__dict__.values()),
+                           version=Path(__file__).read_bytes()))
+
+
+def _solve_trim(cs: CoefficientSet) -> Trim:
+    from scipy.optimize import fsolve
+
     m, W, B, zg, xg, xb, zb = (cs[k] for k in ("m", "W", "B", "z_g", "x_g", "x_b", "z_b"))
 
     def res(v):
@@ -40,7 +52,7 @@ def level_trim(cs: CoefficientSet) -> Trim:
 
     sol, info, ok, msg = fsolve(res, [cs["U"], 0.0, 0.0], full_output=True)
     if ok != 1:
-        raise RuntimeError(f"no level-flight trim for {cs.name}: {msg}")
+        raise CoefficientError(f"{cs.where}: no level-flight trim (X = Z = M = 0 has no solution near U): {msg}")
     u, th, d = sol
     # roll: K_prop balanced by the CG-below-CB righting moment, -(z_g W - z_b B) cos(theta) sin(phi)
     righting = (zg * W - zb * B) * math.cos(th)
