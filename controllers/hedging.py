@@ -37,9 +37,11 @@ class ActuatorHedge:
     def reset(self) -> None:
         self.fin_model = 0.0
 
-    def correction(self, u: float, u_sat: float, *, saturation: bool, lag: bool) -> np.ndarray:
-        dx = self._gam_b[:, 0] * (u_sat - u) if saturation else np.zeros(4)
+    def correction(self, u: float, u_sat: float, *, saturation: bool, lag: bool) -> np.ndarray | None:
+        """The change of the reference state, or None where it is exactly zero (nothing to add)."""
+        dx = self._gam_b[:, 0] * (u_sat - u) if saturation and u_sat != u else None
         if lag:
-            dx = dx + self._gain * (self.fin_model - u_sat)
+            d_lag = self._gain * (self.fin_model - u_sat)
+            dx = d_lag if dx is None else dx + d_lag
             self.fin_model = u_sat + (self.fin_model - u_sat) * self._decay
         return dx

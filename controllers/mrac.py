@@ -22,6 +22,7 @@ B (u_sat - u), so it does not ask for what the fin could not give), and an adapt
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -148,5 +149,6 @@ class MRAC(Controller):
 
     def telemetry(self) -> dict[str, float]:
         kx, ku = self._last
-        return {"y_e": self.y_e, "gain_change_norm": float(np.linalg.norm(kx - self.Kx0)),
+        dk = kx - self.Kx0
+        return {"y_e": self.y_e, "gain_change_norm": math.sqrt(dk @ dk),
                 "K_u": float(ku), "bias_rad": self.kb}

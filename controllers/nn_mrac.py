@@ -41,10 +41,13 @@ def weights_path(model) -> Path:
     return WEIGHTS_DIR / f"nn_mrac-{name}.pt"
 
 
+_SCALES = {n: FEATURE_SCALES[:n].copy() for n in (3, 6)}
+
+
 def features(x: np.ndarray, z_m: float, u_m: float, n_in: int) -> np.ndarray:
-    w, q, z, th = x
-    xi = np.array([z, z_m - z, u_m, w, q, th])[:n_in]
-    return xi / FEATURE_SCALES[:n_in]
+    w, q, z, th = x.tolist()
+    xi = np.array((z, z_m - z, u_m) if n_in == 3 else (z, z_m - z, u_m, w, q, th))
+    return xi / _SCALES[n_in]
 
 
 @dataclass
@@ -94,6 +97,8 @@ class NNMRAC(Controller):
             self.W1, self.b1, self.w0, self.training = load_weights(
                 Path(st.weights) if st.weights else weights_path(model), model, st.inputs, self.name)
         self.online = st.mode in ("online", "both")
+        self._tanh_b1 = np.tanh(self.b1)  # the centring term, constant
+        self._h = np.ones(len(self.b1) + 1)
         self.reset()
 
     def reset(self) -> None:
@@ -104,7 +109,9 @@ class NNMRAC(Controller):
         self.saturated = False
 
     def hidden_output(self, xi: np.ndarray) -> np.ndarray:
-        return np.append(np.tanh(self.W1 @ xi + self.b1) - np.tanh(self.b1), 1.0)
+        h = self._h
+        h[:-1] = np.tanh(self.W1 @ xi + self.b1) - self._tanh_b1
+        return h.copy()
 
     def weight_rate(self, h: np.ndarray, y_e: float) -> np.ndarray:
         """Eq. (26) for u_nn = +w^T h and e = x - x_m: dw/dt = -Gamma h y_e."""
@@ -123,7 +130,7 @@ class NNMRAC(Controller):
             self.w = self.w + T * self.weight_rate(h, y_e)
             if st.projection is not None:
                 dw = self.w - self.w0
-                n = np.linalg.norm(dw)
+                n = math.sqrt(dw @ dw)
                 if n > st.projection:
                     self.w = self.w0 + dw * (st.projection / n)
         self.u_nn = float(self.w @ h)
@@ -137,8 +144,9 @@ class NNMRAC(Controller):
         return self.loop.z_m
 
     def telemetry(self) -> dict[str, float]:
-        return {"y_e": self.y_e, "u_nn_rad": self.u_nn, "weight_norm": float(np.linalg.norm(self.w)),
-                "weight_change_norm": float(np.linalg.norm(self.w - self.w0))}
+        dw = self.w - self.w0
+        return {"y_e": self.y_e, "u_nn_rad": self.u_nn, "weight_norm": math.sqrt(self.w @ self.w),
+                "weight_change_norm": math.sqrt(dw @ dw)}
 
 
 def load_weights(path: Path, model, inputs: str, owner: str):

@@ -33,6 +33,7 @@ class ReferenceLoop:
         self.Kx0 = (bpinv @ (am - model.A)).ravel()   # = -K for a designed model
         self.Ku0 = float((bpinv @ self.ref.Bm)[0, 0])  # = K_z
         self.phi, self.gam = zoh(am, self.ref.Bm, period_s)
+        self._g = np.ascontiguousarray(self.gam[:, 0])
         self.hedge = ActuatorHedge(am, model.B, actuator_tau_s, period_s)
         self._pb = self.P @ model.B[:, 0]
         self.reset()
@@ -49,5 +50,7 @@ class ReferenceLoop:
     def advance(self, u_m: float, u: float, u_sat: float, *, hedge_saturation: bool, hedge_lag: bool) -> None:
         """Move x_m one sample under command u_m, hedged by what the fin did not deliver of u."""
         self.z_m = float(self.x_m[2])
-        self.x_m = self.phi @ self.x_m + self.gam[:, 0] * u_m
-        self.x_m += self.hedge.correction(u, u_sat, saturation=hedge_saturation, lag=hedge_lag)
+        self.x_m = self.phi @ self.x_m + self._g * u_m
+        dx = self.hedge.correction(u, u_sat, saturation=hedge_saturation, lag=hedge_lag)
+        if dx is not None:
+            self.x_m += dx

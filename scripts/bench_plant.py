@@ -1,66 +1,172 @@
-"""Benchmark: steps per second and real-time factor of the REMUS plant with hydrodynamics against the
-same MJCF stepped bare (no callback), same integrator and timestep, side by side in one run.
+"""Benchmarks of issue 8, side by side in one run: plant step against bare MuJoCo, the closed loop per
+simulated second against the bare model stepped at the same rate, and `auv-sim run` start-up.
 
-Run: python scripts/bench_plant.py [--steps N] [--repeats R]. Results go in docs/benchmarks.md.
+Run: python scripts/bench_plant.py [--repeats R] [--compare-tree PATH]
+--compare-tree times the plant step and the closed loop of another checkout (for example the code
+before the native plant) in the same run, interleaved. Figures go in docs/benchmarks.md.
+BLAS is pinned to one thread (set before numpy loads): OpenBLAS threads otherwise spin and count as CPU.
 """
 
 from __future__ import annotations
 
-import argparse
 import os
-import platform
-import time
 
-import mujoco
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
-from auv_sim.vehicle.plant import MODEL_PATH, RemusPlant
+import argparse  # noqa: E402
+import json  # noqa: E402
+import platform  # noqa: E402
+import statistics  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+from pathlib import Path  # noqa: E402
 
+SCENARIOS = {"pid": "pid-step", "lqr": "lqr-step", "mrac": "mrac-step", "nn-mrac": "nn-mrac-step"}
 
-def _best(fn, steps: int, repeats: int) -> float:
-    best = float("inf")
+# One measurement, run in a fresh process against whatever auv_sim is first on sys.path; prints JSON.
+PROBE = r'''
+import json, sys, time
+import mujoco, numpy as np
+what, repeats = sys.argv[1], int(sys.argv[2])
+def best(fn):
+    out = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn(steps)
-        best = min(best, time.perf_counter() - t0)
-    return best
+        w, c = time.perf_counter(), time.process_time()
+        fn()
+        out.append((time.perf_counter() - w, time.process_time() - c))
+    return min(o[0] for o in out), min(o[1] for o in out)
+try:
+    from auv_sim.vehicle.plant import MODEL_PATH, RemusPlant
+    from auv_sim.vehicle import plant as P
+except ImportError:
+    from auv_sim.plant import MODEL_PATH, RemusPlant
+    P = None
+res = {}
+if what == "plant":
+    n = 5000
+    bm = P.build_model() if P is not None and hasattr(P, "build_model") else mujoco.MjModel.from_xml_path(str(MODEL_PATH))
+    bd = mujoco.MjData(bm); bd.qvel[0] = 1.5
+    def bare():
+        for _ in range(n):
+            mujoco.mj_step(bm, bd)
+    assert mujoco.get_mjcb_passive() is None  # the bare model first, before any callback exists
+    res["bare_us"] = [v / n * 1e6 for v in best(bare)]
+    bare_raw = mujoco.MjModel.from_xml_path(str(MODEL_PATH)); brd = mujoco.MjData(bare_raw); brd.qvel[0] = 1.5
+    def bare_mjcf():
+        for _ in range(n):
+            mujoco.mj_step(bare_raw, brd)
+    res["bare_mjcf_us"] = [v / n * 1e6 for v in best(bare_mjcf)]
+    backends = ["native", "numpy"] if P is not None and hasattr(P, "BACKENDS") else [None]
+    for b in backends:
+        p = RemusPlant(**({"backend": b} if b else {}))
+        p.reset()
+        def plant_step():
+            p.reset()
+            p.step(0.05, n)
+        res[f"plant_{b or 'before'}_us"] = [v / n * 1e6 for v in best(plant_step)]
+        p.close()
+else:
+    from auv_sim.experiments import scenario as S
+    from auv_sim.experiments.experiment import run_scenario
+    sc = S.load(what).with_changes(scenario={"duration_s": 60.0})
+    run_scenario(sc)  # designs once (in-memory afterwards), builds the native library if needed
+    wall, cpu = best(lambda: run_scenario(sc))
+    res["loop_ms_per_s"] = [wall / 60 * 1e3, cpu / 60 * 1e3]
+print(json.dumps(res))
+'''
+
+STARTUP = r'''
+import time
+t0 = time.perf_counter()
+from auv_sim.experiments import scenario as S
+from auv_sim.experiments.experiment import build_controller, build_plant, design_model
+from auv_sim.experiments.closed_loop import Envelope, run_closed_loop
+t1 = time.perf_counter()
+sc = S.load("mrac-step")
+model = design_model(sc)
+ctrl, ref = build_controller(sc, model)
+plant, initial = build_plant(sc)
+t2 = time.perf_counter()
+run_closed_loop(plant, ctrl, sc.command, 40.0, disturbances=sc.disturbance, reference=ref, initial=initial)
+t3 = time.perf_counter()
+print(f"{t1 - t0:.4f} {t2 - t1:.4f} {t3 - t2:.4f}")
+'''
+
+
+def probe(tree: str | None, what: str, repeats: int) -> dict:
+    env = dict(os.environ)
+    if tree:
+        env["PYTHONPATH"] = tree
+    out = subprocess.run([sys.executable, "-c", PROBE, what, str(repeats)], env=env, capture_output=True, text=True,
+                         timeout=1800, cwd=tempfile.gettempdir())  # not the checkout: '' leads sys.path
+    if out.returncode != 0:
+        raise SystemExit(f"probe {what} ({tree or 'this tree'}) failed:\n{out.stderr[-2000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def startup(cache: str | None) -> tuple[float, float, float]:
+    env = dict(os.environ)
+    if cache:
+        env["AUV_SIM_CACHE"] = cache
+    out = subprocess.run([sys.executable, "-c", STARTUP], env=env, capture_output=True, text=True, timeout=600,
+                         cwd=tempfile.gettempdir())
+    if out.returncode != 0:
+        raise SystemExit(out.stderr[-2000:])
+    return tuple(float(v) for v in out.stdout.split())
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=5000)
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds; medians are reported")
+    ap.add_argument("--compare-tree", default=None, help="another checkout to time beside this one")
     args = ap.parse_args()
+    import mujoco
 
-    bare_m = mujoco.MjModel.from_xml_path(str(MODEL_PATH))
-    bare_d = mujoco.MjData(bare_m)
-
-    def bare(n):
-        for _ in range(n):
-            mujoco.mj_step(bare_m, bare_d)
-
-    # the bare model first, before any plant installs the process-wide passive callback
-    assert mujoco.get_mjcb_passive() is None
-    rows = [("bare MJCF (no callback)", _best(bare, args.steps, args.repeats))]
-    plant = RemusPlant()
-    plant.reset()
-    dt = plant.timestep_s
-    assert bare_m.opt.timestep == dt and bare_m.opt.integrator == plant.model.opt.integrator
-
-    def hydro(n):
-        plant.reset()
-        plant.step(0.05, n)
-
-    rows.append(("REMUS plant (hydrodynamics)", _best(hydro, args.steps, args.repeats)))
-    plant.close()
-    rows = [(name, args.steps / sec, args.steps * dt / sec, sec / args.steps * 1e6) for name, sec in rows]
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
-          f"Python {platform.python_version()}, MuJoCo {mujoco.__version__}")
-    print(f"integrator RK4, timestep {dt * 1e3:.1f} ms, {args.steps} steps, best of {args.repeats}\n")
-    print("| model | steps/s | real-time factor | us/step |")
+    trees = [("after", None)] + ([("before", args.compare_tree)] if args.compare_tree else [])
+    plant: dict[str, dict[str, list]] = {label: {} for label, _ in trees}
+    loops: dict[str, dict[str, list]] = {label: {c: [] for c in SCENARIOS} for label, _ in trees}
+    for _ in range(args.rounds):
+        for label, tree in trees:
+            for k, v in probe(tree, "plant", args.repeats).items():
+                plant[label].setdefault(k, []).append(v[0])
+            for ctrl, name in SCENARIOS.items():
+                loops[label][ctrl].append(probe(tree, name, args.repeats if label == "after" else 2)["loop_ms_per_s"])
+    med = statistics.median
+    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
+          f"{platform.python_version()}, MuJoCo {mujoco.__version__}; RK4 at 10 ms; medians of {args.rounds} "
+          f"interleaved rounds, best of {args.repeats} each; BLAS on one thread\n")
+    print("## Plant step (us per physics step)\n")
+    print("| tree | bare mj_step, physics model | bare mj_step, raw MJCF | plant | plant / bare |")
+    print("|---|---:|---:|---|---:|")
+    for label, _ in trees:
+        p = plant[label]
+        bare = med(p["bare_us"])
+        for key in [k for k in p if k.startswith("plant_")]:
+            print(f"| {label} | {bare:.2f} | {med(p['bare_mjcf_us']):.2f} | {key[6:-3]}: {med(p[key]):.2f} | "
+                  f"{med(p[key]) / bare:.2f}x |")
+    bare_after = med(plant["after"]["bare_us"])
+    print("\n## Closed loop, 60 s runs of the *-step scenarios (ms per simulated second)\n")
+    print(f"bare physics model stepped at the same rate (100 steps per s): {bare_after * 0.1:.3f} ms per simulated s\n")
+    print("| controller | tree | wall | CPU | CPU / bare |" + (" speed-up (CPU) |" if len(trees) > 1 else ""))
+    print("|---|---|---:|---:|---:|" + ("---:|" if len(trees) > 1 else ""))
+    for ctrl in SCENARIOS:
+        after_cpu = med(v[1] for v in loops["after"][ctrl])
+        for label, _ in trees:
+            wall = med(v[0] for v in loops[label][ctrl])
+            cpu = med(v[1] for v in loops[label][ctrl])
+            extra = f" {cpu / after_cpu:.1f}x |" if label == "before" else (" |" if len(trees) > 1 else "")
+            print(f"| {ctrl} | {label} | {wall:.2f} | {cpu:.2f} | {cpu / (bare_after * 0.1):.2f}x |{extra}")
+    print("\n## `auv-sim run` start-up (s): imports, then design + plant, then the 40 s loop\n")
+    with tempfile.TemporaryDirectory() as cold:
+        rows = [("cold cache (first run on a machine: builds the library, designs)", startup(cold)),
+                ("cold cache, second process", startup(cold)), ("warm user cache", startup(None))]
+    print("| case | imports | design + plant | loop (40 s) |")
     print("|---|---:|---:|---:|")
-    for name, sps, rtf, us in rows:
-        print(f"| {name} | {sps:,.0f} | {rtf:,.1f} | {us:.1f} |")
-    print(f"\nhydrodynamics cost ratio (plant / bare): {rows[0][1] / rows[1][1]:.1f}x")
+    for label, (a, b, c) in rows:
+        print(f"| {label} | {a:.3f} | {b:.3f} | {c:.3f} |")
 
 
 if __name__ == "__main__":

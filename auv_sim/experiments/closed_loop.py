@@ -93,9 +93,9 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
     n = int(round(duration_s / dt))
     n_ctrl = n // n_sub + 1
     raw = np.empty((n + 1, plant.LOG_WIDTH))
-    u_log = np.empty(n_ctrl)       # the controller's command, held over its period
+    u_log = np.full(n_ctrl, np.nan)  # the controller's command, held over its period
     ref_log = np.full(n_ctrl, np.nan)
-    tele: dict[str, np.ndarray] = {}
+    tele_rows: list[dict[str, float]] = []  # the controller's telemetry, one dict per control step
     where = disturbances.sine_where if disturbances.sine_amplitude_deg else "none"
     if where == "measurement":
         where = "none"
@@ -109,6 +109,9 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
     quiet = disturbances.is_quiet()
 
     def result(rows: int, complete: bool = True, note: str = "") -> RunResult:
+        keys = list(tele_rows[0]) if tele_rows else []
+        tele = {k: np.array([r.get(k, np.nan) for r in tele_rows] + [np.nan] * (n_ctrl - len(tele_rows)))
+                for k in keys}
         return _result(plant, raw[:rows], u_log, ref_log, tele, n_sub, command, reference, dt, start_depth_m,
                        controller.fin_limit_rad, complete, note)
 
@@ -135,11 +138,7 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
                 ref = reference_depth()
                 if ref is not None:
                     ref_log[j] = ref
-                for key, v in telemetry().items():
-                    arr = tele.get(key)
-                    if arr is None:
-                        arr = tele[key] = np.full(n_ctrl, np.nan)
-                    arr[j] = v
+                tele_rows.append(telemetry())
                 j += 1
                 lo, hi = min(lo, cmd), max(hi, cmd)
                 if abs(theta) > max_pitch or lo - dz > max_err or dz - hi > max_err or k == n:
