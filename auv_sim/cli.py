@@ -9,8 +9,14 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 from pathlib import Path
+
+# One BLAS thread: the project's matrices are 4x4 to 6x6, and OpenBLAS's idle threads spin, which
+# measured here tripled the CPU time of a closed-loop run for no gain (docs/benchmarks.md).
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
 
 from .common.version import VERSION as __version__
 from .common.errors import InputError

@@ -22,16 +22,18 @@ def test_wheel_runs_the_main_command_from_an_empty_folder(tmp_path):
     names = set(zipfile.ZipFile(wheel).namelist())
     for needed in ("auv_sim/models/remus100.xml", "auv_sim/models/assets/remus100_hull.obj",
                    "auv_sim/vehicle/coefficients/prestero-appb.toml", "auv_sim/experiments/scenarios/mrac-step.toml",
-                   "controllers/weights/nn_mrac-prestero-appb.pt"):
+                   "controllers/weights/nn_mrac-prestero-appb.pt", "auv_sim/vehicle/remus_native.c"):
         assert needed in names, needed
     assert any(n.endswith("licenses/LICENSE") for n in names)
     inst = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(target), str(wheel)],
                           capture_output=True, text=True, timeout=300)
     assert inst.returncode == 0, inst.stderr
     env = {**os.environ, "PYTHONPATH": str(target), "MUJOCO_GL": "disable"}
-    where = subprocess.run([sys.executable, "-c", "import auv_sim.vehicle.plant as p; print(p.MODEL_PATH)"],
-                           cwd=empty, env=env, capture_output=True, text=True)
-    assert where.stdout.strip().startswith(str(target)), where.stdout + where.stderr
+    env["AUV_SIM_CACHE"] = str(tmp_path / "cache")  # the native library is built from the installed source
+    where = subprocess.run([sys.executable, "-c", "import auv_sim.vehicle.plant as p; print(p.MODEL_PATH); "
+                            "print(p.RemusPlant().backend)"], cwd=empty, env=env, capture_output=True, text=True)
+    model_path, backend = where.stdout.split()
+    assert model_path.startswith(str(target)) and backend == "native", where.stdout + where.stderr
     run = subprocess.run([sys.executable, "-m", "auv_sim.cli", "run", "--duration", "12"], cwd=empty, env=env,
                          capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr

@@ -35,20 +35,29 @@ def read_csv(path: Path) -> np.ndarray:
     return np.array(rows[1:], dtype=float).reshape(-1, len(rows[0]))
 
 
+# (backend, duration): each run lasts a few seconds, so that most signals land inside the loop; with
+# the NumPy backend they land inside MuJoCo's passive callback, where Python once swallowed them.
+RUNS = {"numpy": ["--duration", "90", "--set", "plant.backend=numpy"], "native": ["--duration", "1200"]}
+
+
 @pytest.fixture(scope="module")
 def reference(tmp_path_factory):
-    out = tmp_path_factory.mktemp("ref")
-    rc, _, err = run_cli(["run", "mrac-step", "--duration", "25", "--csv", "--out", out], out)
-    assert rc == 0, err
-    return json.loads((out / "mrac-step.json").read_text()), read_csv(out / "mrac-step.csv")
+    refs = {}
+    for backend, extra in RUNS.items():
+        out = tmp_path_factory.mktemp(f"ref-{backend}")
+        rc, _, err = run_cli(["run", "mrac-step", *extra, "--csv", "--out", out], out)
+        assert rc == 0, err
+        refs[backend] = json.loads((out / "mrac-step.json").read_text()), read_csv(out / "mrac-step.csv")
+    return refs
 
 
-@pytest.mark.parametrize("trial", range(6))
+@pytest.mark.parametrize("trial", range(8))
 def test_signal_at_a_random_moment(tmp_path, reference, trial):
-    ref_json, ref_csv = reference
+    backend = ("numpy", "native")[trial // 4]
+    ref_json, ref_csv = reference[backend]
     signum = (signal.SIGINT, signal.SIGTERM)[trial % 2]
-    delay = random.Random(trial).uniform(0.3, 4.0)
-    rc, out, err = run_cli(["run", "mrac-step", "--duration", "25", "--csv", "--out", tmp_path], tmp_path,
+    delay = random.Random(trial).uniform(0.3, 3.0)
+    rc, out, err = run_cli(["run", "mrac-step", *RUNS[backend], "--csv", "--out", tmp_path], tmp_path,
                            signum, delay)
     assert "Exception ignored" not in err and "Traceback" not in err, err
     assert not list(tmp_path.glob("*.part")), "a temporary file was left behind"
@@ -80,22 +89,23 @@ def test_a_second_run_replaces_the_first_as_a_set(tmp_path):
 
 
 def test_interrupted_study_keeps_finished_runs_and_resumes(tmp_path):
-    args = ["study", "paper", "--plants", "linear", "--controllers", "pid,lqr,mrac"]
+    args = ["study", "paper", "--plants", "linear,nonlinear", "--controllers", "pid,lqr,mrac"]
     full = tmp_path / "full"
     rc, _, err = run_cli(args + ["--out", full], tmp_path)
     assert rc == 0, err
     n_runs = len(json.loads((full / "results.json").read_text())["runs"])
-    for delay in (2.5, 3.0, 3.5, 4.0, 2.0):  # until one lands while runs remain
-        cut = tmp_path / f"cut-{delay}"
-        rc, _, err = run_cli(args + ["--out", cut], tmp_path, signal.SIGINT, delay)
-        assert "Traceback" not in err and rc in (130, -signal.SIGINT), (rc, err)
-        done = sorted(p.stem for p in (cut / "runs").glob("*.json")) if (cut / "runs").exists() else []
-        if rc == 130 and 0 < len(done) < n_runs:
-            break
-    else:
-        pytest.fail("no signal landed between the study's runs")
-    assert not (cut / "results.md").exists()
-    assert not list(cut.rglob("*.part"))
+    cut = tmp_path / "cut"
+    p = subprocess.Popen(CLI + args + ["--out", str(cut)], cwd=tmp_path, env=ENV, stdout=subprocess.PIPE,
+                         stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not list((cut / "runs").glob("*.json")) and time.monotonic() < deadline and p.poll() is None:
+        time.sleep(0.005)  # the signal lands as soon as the first run is stored
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=120)
+    assert p.returncode == 130 and "Traceback" not in err, (p.returncode, err)
+    done = sorted(q.stem for q in (cut / "runs").glob("*.json"))
+    assert 0 < len(done) < n_runs
+    assert not (cut / "results.md").exists() and not list(cut.rglob("*.part"))
     rc, out, err = run_cli(args + ["--out", cut], tmp_path)
     assert rc == 0, err
     assert f"({len(done)} reused" in out

@@ -149,3 +149,23 @@ def test_state_reads_attitude_from_qpos_not_xmat():
 
 def test_abi_is_checked_against_the_running_mujoco():
     assert native.library().auv_header_version() == mujoco.mj_version()
+
+
+def test_without_a_compiler_the_plant_says_why_and_falls_back(monkeypatch, tmp_path):
+    from auv_sim.vehicle import plant as P
+
+    def no_compiler():
+        raise native.NativeUnavailable("no C compiler found (set CC, or install gcc)")
+
+    monkeypatch.setenv("AUV_SIM_CACHE", str(tmp_path))  # nothing built there yet
+    monkeypatch.setattr(native, "_compiler", no_compiler)
+    native.library.cache_clear()
+    monkeypatch.setattr(P, "_fallback_warned", False)
+    try:
+        assert native.available() == (False, "no C compiler found (set CC, or install gcc)")
+        with pytest.warns(UserWarning, match="native plant unavailable .*no C compiler.*using the NumPy backend"):
+            assert P._choose_backend(None) == "numpy"
+        with pytest.raises(native.NativeUnavailable, match="no C compiler"):
+            P._choose_backend("native")
+    finally:
+        native.library.cache_clear()

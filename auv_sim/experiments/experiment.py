@@ -51,8 +51,9 @@ def build_plant(sc: Scenario):
     from ..vehicle.plant import RemusPlant
     from ..vehicle.trim import level_trim
 
+    backend = None if sc.plant["backend"] == "auto" else sc.plant["backend"]
     plant = RemusPlant(cs, timestep_s=sc.physics_timestep_s, fin=fin,
-                       current_ned_mps=sc.disturbance.current_ned_mps)
+                       current_ned_mps=sc.disturbance.current_ned_mps, backend=backend)
     initial = {}
     if sc.plant["start"] == "trim":
         t = level_trim(cs)

@@ -26,7 +26,7 @@ SCHEMA: dict[str, dict[str, Any]] = {
     "scenario": {"name": None, "description": "", "duration_s": 40.0, "physics_timestep_s": 0.01, "seed": 0},
     "plant": {"kind": "nonlinear", "coefficients": "prestero-appb", "scale": {}, "overrides": {}, "start": "trim",
               "design": "auto", "fin_time_constant_s": 0.1, "fin_rate_limit_deg_s": None,
-              "fin_limit_deg": None},
+              "fin_limit_deg": None, "backend": "auto"},
     "controller": {"name": "mrac", "settings": {}},
     "command": {"kind": "step", "size_m": 2.0, "time_s": 0.0, "rate_m_s": 0.2, "steps": []},
     "disturbance": {"sine_amplitude_deg": 0.0, "sine_frequency_rad_s": 0.4, "sine_where": "fin",
@@ -173,6 +173,7 @@ def parse(doc: Mapping[str, Any], path: Path | None = None) -> Scenario:
 
     c.choice("plant", "kind", pl["kind"], ("linear", "nonlinear"))
     c.choice("plant", "start", pl["start"], ("trim", "level"))
+    c.choice("plant", "backend", pl["backend"], ("auto", "native", "numpy"))
     c.string("plant", "coefficients", pl["coefficients"])
     c.string("plant", "design", pl["design"])
     c.table("plant", "scale", pl["scale"], "number")
