@@ -1,7 +1,7 @@
 """LQR with integrated depth error, from scipy's continuous Riccati solver.
 
 Augmented state [w, q, z - z_c, theta, integral(z - z_c)], u = -K_aug x_aug. Default weights
-Q = diag(0, 0, 0.3, 3, 0.003), R = 30 (from paper-notes.md's Q = diag(0, 0, 0.3, 1), R = 30, which settles in about 5.5 s
+Q = diag(0, 0, 0.3, 3, 0.003), R = 30 (from Q = diag(0, 0, 0.3, 1), R = 30, which settles in about 5.5 s
 with 11.5 deg of fin on Prestero Table 9.3, plus a pitch weight of 3 against the integrator's overshoot). Anti-windup: conditional integration, and only within |e| < integral_zone_m.
 """
 

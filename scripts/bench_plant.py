@@ -67,12 +67,22 @@ if what == "plant":
             p.step(0.05, n)
         res[f"plant_{b or 'before'}_us"] = [v / n * 1e6 for v in best(plant_step)]
         p.close()
-else:
+else:  # the closed loop alone, built the way run_scenario builds it (the same in both trees)
     from auv_sim.experiments import scenario as S
-    from auv_sim.experiments.experiment import run_scenario
-    sc = S.load(what).with_changes(scenario={"duration_s": 60.0})
-    run_scenario(sc)  # designs once (in-memory afterwards), builds the native library if needed
-    wall, cpu = best(lambda: run_scenario(sc))
+    from auv_sim.experiments.closed_loop import run_closed_loop
+    from auv_sim.experiments.experiment import build_plant, design_model
+    from controllers import make_controller
+    from controllers.reference_model import reference_settings
+    sc = S.load(what)
+    model = design_model(sc)
+    settings = dict(sc.controller["settings"])
+    ctrl = make_controller(sc.controller["name"], model, settings)
+    ref = reference_settings(ctrl.name, settings.get("reference")).build(model, ctrl.fin_limit_rad, ctrl.name)
+    plant, initial = build_plant(sc)
+    go = lambda: run_closed_loop(plant, ctrl, sc.command, 60.0, disturbances=sc.disturbance, reference=ref,
+                                 initial=initial)
+    go()
+    wall, cpu = best(go)
     res["loop_ms_per_s"] = [wall / 60 * 1e3, cpu / 60 * 1e3]
 print(json.dumps(res))
 '''
@@ -148,7 +158,7 @@ def main() -> None:
             print(f"| {label} | {bare:.2f} | {med(p['bare_mjcf_us']):.2f} | {key[6:-3]}: {med(p[key]):.2f} | "
                   f"{med(p[key]) / bare:.2f}x |")
     bare_after = med(plant["after"]["bare_us"])
-    print("\n## Closed loop, 60 s runs of the *-step scenarios (ms per simulated second)\n")
+    print("\n## Closed loop alone, 60 s runs of the *-step scenarios (ms per simulated second)\n")
     print(f"bare physics model stepped at the same rate (100 steps per s): {bare_after * 0.1:.3f} ms per simulated s\n")
     print("| controller | tree | wall | CPU | CPU / bare |" + (" speed-up (CPU) |" if len(trees) > 1 else ""))
     print("|---|---|---:|---:|---:|" + ("---:|" if len(trees) > 1 else ""))
