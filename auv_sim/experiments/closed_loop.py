@@ -141,8 +141,12 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
                 tele_rows.append(telemetry())
                 j += 1
                 lo, hi = min(lo, cmd), max(hi, cmd)
-                if abs(theta) > max_pitch or lo - dz > max_err or dz - hi > max_err or k == n:
-                    break  # a departure is located to the physics step in _check_log below
+                if k == n:
+                    break
+                if abs(theta) > max_pitch or lo - dz > max_err or dz - hi > max_err:
+                    # a departure seen at the control rate: confirm and locate it at the physics rate
+                    if _check_log(plant, raw[:logged], command, start_depth_m, envelope) is not None:
+                        break
                 raise_if_interrupted()
                 m = n_sub if k + n_sub <= n else n - k
                 advance(u, k + 1, m)
