@@ -250,6 +250,40 @@ def _cmd_study(args) -> int:
     return run_study_cli(args)
 
 
+def _cmd_campaign(args) -> int:
+    from .experiments.campaign import Store, load_campaign, run_campaign
+
+    if args.action == "run":
+        campaign = load_campaign(args.target)
+        out = args.out if args.out is not None else Path("runs") / f"campaign-{campaign.name}"
+        path = run_campaign(campaign, out, workers=max(1, args.workers))
+        print(f"campaign {campaign.name}: {campaign.episodes} episodes x {len(campaign.grid_points())} grid points; "
+              f"results in {path}")
+        return 0
+    folder = Path(args.target)
+    if args.action == "report":
+        from .experiments.campaign_report import write_report
+
+        path = write_report(folder)
+        print(path.read_text())
+        print(f"report: {path}")
+        return 0
+    from .experiments.experiment import run_scenario
+
+    campaign = Store(folder).campaign()
+    if args.episode is None or not 0 <= args.episode < campaign.episodes:
+        raise InputError(f"campaign replay: EPISODE must be in 0..{campaign.episodes - 1}, got {args.episode}")
+    if not 0 <= args.grid < len(campaign.grid_points()):
+        raise InputError(f"campaign replay: --grid must be in 0..{len(campaign.grid_points()) - 1}, got {args.grid}")
+    sc, values = campaign.episode_scenario(args.episode, campaign.grid_points()[args.grid])
+    rec = folder / "replays" / f"{sc.name}-grid{args.grid}.rrd"
+    exp = run_scenario(sc, record_path=rec)
+    print(f"episode {args.episode} (grid {args.grid}), drawn {values}: status {exp.status}"
+          + (f", settling {exp.metrics.settling_time_s:.3g} s" if exp.metrics else f", {exp.error}"))
+    print(f"recording: {rec}  (replay: rerun {rec})")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = Parser(prog="auv-sim", description="REMUS depth-control testbed on MuJoCo.",
                 epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -289,6 +323,15 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--fin-limit", type=positive, default=None, help="fin limit in deg (default: the set's)")
     d.add_argument("--pitch-limit", type=positive, default=30.0, help="pitch limit in deg (default 30)")
     d.set_defaults(func=_cmd_design)
+
+    c = sub.add_parser("campaign", help="robustness campaigns: run SPEC, report DIR, replay DIR EPISODE")
+    c.add_argument("action", choices=["run", "report", "replay"])
+    c.add_argument("target", help="run: the spec (name in campaigns/ or a .toml path); report, replay: the folder")
+    c.add_argument("episode", nargs="?", type=_count, default=None, help="replay: the episode index")
+    c.add_argument("--out", type=Path, default=None, help="run: the campaign folder (default runs/campaign-NAME)")
+    c.add_argument("--workers", type=_count, default=1, help="run: worker processes (default 1)")
+    c.add_argument("--grid", type=_count, default=0, help="replay: the grid point (default 0)")
+    c.set_defaults(func=_cmd_campaign)
 
     ls = sub.add_parser("list", help="list scenarios, coefficient sets and controllers")
     ls.set_defaults(func=_cmd_list)

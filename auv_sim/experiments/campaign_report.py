@@ -1,0 +1,108 @@
+"""A campaign's report: per controller, and per bin of each drawn value, the failure rate and the
+p5/p50/p95 of settling time, overshoot, RMS error against the command, peak fin and chatter; ECDF
+plots of settling time; the worst episodes with the command that replays them."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..common.atomic import atomic_path, write_text
+from .campaign import Store
+
+FAILED = ("diverged", "left-envelope", "broached")
+FIGURES = (("settling_time_s", "settle (s)"), ("overshoot_pct", "overshoot (%)"),
+           ("rms_cmd_error_m", "RMS vs command (m)"), ("peak_fin_deg", "peak fin (deg)"),
+           ("fin_reversals_per_s", "fin reversals (1/s)"))
+
+
+def _q(values: np.ndarray) -> str:
+    v = values[np.isfinite(values)]
+    if not v.size:
+        return "—"
+    return " / ".join(f"{x:.3g}" for x in np.percentile(v, [5, 50, 95]))
+
+
+def _summary_rows(cols: dict, mask: np.ndarray) -> list[str]:
+    n = int(mask.sum())
+    status = cols["status"][mask]
+    failed = np.isin(status, FAILED)
+    not_settled = status == "not-settled"
+    cells = [str(n), f"{100 * failed.mean():.1f} %" if n else "—", f"{100 * not_settled.mean():.1f} %" if n else "—"]
+    for key, _ in FIGURES:
+        cells.append(_q(np.asarray(cols[key], dtype=float)[mask]) if key in cols else "—")
+    return cells
+
+
+def write_report(folder: Path) -> Path:
+    """Write ``report.md`` and ``ecdf-settling.png`` in the campaign folder; return the report's path."""
+    store = Store(folder)
+    campaign = store.campaign()
+    table = store.table()
+    if table is None:
+        raise FileNotFoundError(f"{folder}: no results yet (run the campaign first)")
+    cols = {name: np.array(table.column(name).to_pylist(), dtype=object) for name in table.column_names}
+    for key, _ in FIGURES:
+        if key in cols:
+            cols[key] = np.array([np.nan if v is None else v for v in cols[key]], dtype=float)
+    label = np.array([f"{c}" + (f" [{g}]" if "grid.scenario" in cols else "") for c, g in
+                      zip(cols["controller"], cols.get("grid.scenario", [""] * len(cols["controller"])))])
+    head = "| | episodes | failed | not settled | " + " | ".join(f"{t} p5 / p50 / p95" for _, t in FIGURES) + " |"
+    rule = "|---|---:|---:|---:|" + "---:|" * len(FIGURES)
+    lines = [f"# Campaign {campaign.name}", "",
+             f"{table.num_rows} episodes of {campaign.scenario}"
+             + (f" ({campaign.duration_s:g} s)" if campaign.duration_s else "")
+             + f", seed {campaign.seed}; failed = diverged or left the envelope; percentiles over the "
+             "episodes where the figure exists (settling: settled episodes).", "", "## Per controller", "", head, rule]
+    for name in sorted(set(label)):
+        lines.append(f"| {name} | " + " | ".join(_summary_rows(cols, label == name)) + " |")
+    for key in [k for k in cols if k.startswith("vary.")]:
+        values = np.asarray(cols[key], dtype=float) if all(isinstance(v, (int, float)) for v in cols[key]) else None
+        lines += ["", f"## By {key[5:]}", "", "| controller | bin | " + head[4:], "|---|---|" + rule[5:]]
+        if values is None:
+            bins = [(str(v), cols[key] == v) for v in sorted(set(cols[key]))]
+        else:
+            edges = np.linspace(values.min(), values.max(), 6)
+            bins = [(f"{edges[b]:.3g} to {edges[b + 1]:.3g}",
+                     (values >= edges[b]) & ((values < edges[b + 1]) if b < 4 else (values <= edges[b + 1])))
+                    for b in range(5)]
+        for name in sorted(set(label)):
+            for text, mask in bins:
+                lines.append(f"| {name} | {text} | " + " | ".join(_summary_rows(cols, mask & (label == name))) + " |")
+    worst = np.argsort([-(v if math.isfinite(v) else 1e9) if s not in FAILED else -2e9
+                        for v, s in zip(cols.get("settling_time_s", np.zeros(len(label))), cols["status"])])[:10]
+    lines += ["", "## Worst episodes", "", "| controller | episode | grid | status | settle (s) | replay |",
+              "|---|---:|---:|---|---:|---|"]
+    for k in worst:
+        st = cols["settling_time_s"][k] if "settling_time_s" in cols else math.nan
+        lines.append(f"| {label[k]} | {cols['episode'][k]} | {cols['grid'][k]} | {cols['status'][k]} | "
+                     f"{st:.3g} | `auv-sim campaign replay {folder} {cols['episode'][k]} --grid {cols['grid'][k]}` |")
+    path = write_text(Path(folder) / "report.md", "\n".join(lines) + "\n\n![](ecdf-settling.png)\n")
+    _ecdf(Path(folder) / "ecdf-settling.png", cols, label)
+    return path
+
+
+def _ecdf(path: Path, cols: dict, label: np.ndarray) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for name in sorted(set(label)):
+        mask = label == name
+        v = np.sort(np.asarray(cols.get("settling_time_s", np.full(len(label), np.nan)), dtype=float)[mask])
+        n = int(mask.sum())
+        v = v[np.isfinite(v)]
+        if n:
+            ax.step(v, np.arange(1, len(v) + 1) / n, where="post", label=f"{name} ({len(v)}/{n} settled)")
+    ax.set_xlabel("settling time, 2 % (s)")
+    ax.set_ylabel("fraction of episodes settled by then")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
