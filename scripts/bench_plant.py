@@ -21,7 +21,6 @@ import statistics  # noqa: E402
 import subprocess  # noqa: E402
 import sys  # noqa: E402
 import tempfile  # noqa: E402
-from pathlib import Path  # noqa: E402
 
 SCENARIOS = {"pid": "pid-step", "lqr": "lqr-step", "mrac": "mrac-step", "nn-mrac": "nn-mrac-step"}
 

@@ -13,7 +13,6 @@ from auv_sim.cli import main
 from auv_sim.common.atomic import atomic_path
 from auv_sim.experiments import scenario as S
 from auv_sim.experiments.experiment import run_scenario
-from auv_sim.vehicle import passive
 from auv_sim.vehicle.openloop import run_openloop
 from auv_sim.vehicle.plant import PlantDiverged, PlantMisuse, RemusPlant
 
@@ -175,6 +174,7 @@ def test_recordings_have_unique_ids_a_blueprint_and_one_root(tmp_path):
     (sa, ea), (sb, eb) = rrd_contents(a), rrd_contents(b)
     assert set(sa) == set(sb) == {("Recording", "mrac-sine-linear"), ("Blueprint", "mrac-sine-linear")}
     assert sa[("Recording", "mrac-sine-linear")] != sb[("Recording", "mrac-sine-linear")]
-    roots = {e.strip("/").split("/")[0] for e in ea if not e.startswith("/__")}
-    assert roots == {"remus"}, roots
+    for entities in (ea, eb):
+        roots = {e.strip("/").split("/")[0] for e in entities if not e.startswith("/__")}
+        assert roots == {"remus"}, roots
     assert {"/remus/depth/actual_m", "/remus/fin/actual_deg", "/remus/pitch/theta_deg", "/remus/world/vehicle"} <= ea
