@@ -256,7 +256,7 @@ def _cmd_campaign(args) -> int:
     if args.action == "run":
         campaign = load_campaign(args.target)
         out = args.out if args.out is not None else Path("runs") / f"campaign-{campaign.name}"
-        path = run_campaign(campaign, out, workers=max(1, args.workers))
+        path = run_campaign(campaign, out, workers=max(1, args.workers), backend=args.backend, address=args.address)
         print(f"campaign {campaign.name}: {campaign.episodes} episodes x {len(campaign.grid_points())} grid points; "
               f"results in {path}")
         return 0
@@ -330,6 +330,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("episode", nargs="?", type=_count, default=None, help="replay: the episode index")
     c.add_argument("--out", type=Path, default=None, help="run: the campaign folder (default runs/campaign-NAME)")
     c.add_argument("--workers", type=_count, default=1, help="run: worker processes (default 1)")
+    c.add_argument("--backend", choices=["local", "ray"], default="local",
+                   help="run: local worker processes, or Ray (pip install -e \".[ray]\")")
+    c.add_argument("--address", default=None, help="run, Ray: the cluster address (default: start a local Ray)")
     c.add_argument("--grid", type=_count, default=0, help="replay: the grid point (default 0)")
     c.set_defaults(func=_cmd_campaign)
 

@@ -126,3 +126,12 @@ def test_report_and_replay(tmp_path, capsys):
     assert main(["campaign", "replay", str(out), "2", "--grid", "1"]) == 0
     assert (out / "replays" / "small-2-grid1.rrd").stat().st_size > 10_000
     assert main(["campaign", "replay", str(out), "9"]) == 2
+
+
+def test_ray_backend_gives_the_rows_of_the_local_one(tmp_path):
+    """On a real local Ray instance (CI installs the ray extra), not a mock."""
+    pytest.importorskip("ray", reason="the ray extra is not installed (CI installs it)")
+    c = C.load_campaign(spec(tmp_path, 3))
+    C.run_campaign(c, tmp_path / "local", workers=1, progress=False)
+    C.run_campaign(c, tmp_path / "ray", workers=2, chunk=2, progress=False, backend="ray")
+    assert rows(tmp_path / "ray") == rows(tmp_path / "local")

@@ -333,8 +333,47 @@ class Store:
         return table.take(keep)
 
 
-def run_campaign(campaign: Campaign, out: Path, *, workers: int = 1, chunk: int = 8, progress: bool = True) -> Path:
-    """Run every (grid point, episode) not yet stored in ``out``; write ``results.parquet``."""
+def _run_ray(campaign: Campaign, chunks, store: "Store", bar, workers: int, address: str | None) -> None:
+    """Chunks as Ray tasks (one CPU each) on the cluster at ``address``, or on a local Ray started
+    here with ``workers`` CPUs; tasks return rows, which are stored as they come."""
+    try:
+        import ray
+    except ImportError:
+        raise InputError("--backend ray needs Ray: pip install -e \".[ray]\"") from None
+    started = not ray.is_initialized()
+    if started:
+        env = {"env_vars": {v: "1" for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}}
+        kwargs = {"address": address} if address else {"num_cpus": workers, "include_dashboard": False}
+        ray.init(runtime_env=env, log_to_driver=False, **kwargs)
+    try:
+        task = ray.remote(num_cpus=1)(_run_chunk)
+        campaign_ref = ray.put(campaign)
+        pending = {task.remote(campaign_ref, c): c for c in chunks}
+        try:
+            while pending:
+                finished, _ = ray.wait(list(pending), num_returns=1, timeout=0.2)
+                for ref in finished:
+                    c = pending.pop(ref)
+                    store.write_part(ray.get(ref))
+                    if bar is not None:
+                        bar.update(len(c))
+                raise_if_interrupted()
+        except BaseException:
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            raise
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def run_campaign(campaign: Campaign, out: Path, *, workers: int = 1, chunk: int = 8, progress: bool = True,
+                 backend: str = "local", address: str | None = None) -> Path:
+    """Run every (grid point, episode) not yet stored in ``out``; write ``results.parquet``.
+    ``backend``: "local" (worker processes here) or "ray" (an existing cluster at ``address``, or a
+    local Ray started with ``workers`` CPUs); the rows are the same either way."""
+    if backend not in ("local", "ray"):
+        raise InputError(f"--backend {backend!r} unknown; use local or ray")
     from concurrent.futures import ProcessPoolExecutor, wait, FIRST_COMPLETED
     import multiprocessing as mp
 
@@ -348,7 +387,9 @@ def run_campaign(campaign: Campaign, out: Path, *, workers: int = 1, chunk: int 
 
         bar = tqdm(total=len(todo), desc=campaign.name, unit="episode", file=sys.stderr)
     try:
-        if workers <= 1:
+        if backend == "ray":
+            _run_ray(campaign, chunks, store, bar, max(1, workers), address)
+        elif workers <= 1:
             for c in chunks:
                 store.write_part(_run_chunk(campaign, c))
                 if bar is not None:
