@@ -8,6 +8,7 @@ delta_s > 0 gives a bow-down moment, so the vehicle dives).
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -252,9 +253,25 @@ def available() -> list[str]:
 
 
 def load(name_or_path: str | Path = DEFAULT_SET) -> CoefficientSet:
-    """Load and validate a set by name (see :func:`available`) or by path to a TOML file."""
-    doc, p = read_named(name_or_path, DATA_DIR, "coefficient set", CoefficientError)
-    return parse(doc, p)
+    """Load and validate a set by name (see :func:`available`) or by path to a TOML file. Sets are
+    immutable, so one read of a file serves until the file changes (campaigns load thousands)."""
+    p = Path(name_or_path)
+    if p.suffix != ".toml":
+        p = DATA_DIR / f"{name_or_path}.toml"
+    try:
+        st = p.stat()
+    except (OSError, ValueError):
+        st = None
+    if st is None or not p.is_file():
+        doc, path = read_named(name_or_path, DATA_DIR, "coefficient set", CoefficientError)  # raises, naming why
+        return parse(doc, path)
+    return _load_file(str(name_or_path), st.st_mtime_ns, st.st_size)
+
+
+@functools.lru_cache(maxsize=128)
+def _load_file(name_or_path: str, mtime_ns: int, size: int) -> CoefficientSet:
+    doc, path = read_named(name_or_path, DATA_DIR, "coefficient set", CoefficientError)
+    return parse(doc, path)
 
 
 def parse(doc: Mapping, path: Path | None = None) -> CoefficientSet:
