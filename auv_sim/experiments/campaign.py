@@ -212,17 +212,13 @@ def _check_distribution(where: str, key: str, dist) -> None:
 # -- running -------------------------------------------------------------------------------------
 
 def run_episode(campaign: Campaign, grid_index: int, episode: int) -> dict:
-    """One episode as a result row (metrics, not time histories)."""
-    from .closed_loop import RunInterrupted
+    """One episode as a result row (metrics, not time histories); an interrupt propagates."""
     from .experiment import run_scenario
 
     point = campaign.grid_points()[grid_index]
     sc, values = campaign.episode_scenario(episode, point)
     t0 = time.perf_counter()
-    try:
-        exp = run_scenario(sc)
-    except RunInterrupted:
-        raise
+    exp = run_scenario(sc)
     row = {"grid": grid_index, "episode": episode, "seed": sc.seed, **{f"grid.{k}": _cell(v) for k, v in point.items()},
            **{f"vary.{k}": _cell(v) for k, v in values.items()}, "controller": sc.controller["name"]}
     status = exp.status
