@@ -122,6 +122,8 @@ def test_report_and_replay(tmp_path, capsys):
     text = (out / "report.md").read_text()
     assert "## Per controller" in text and "| pid [pid-step] | 3 |" in text and "## By plant.scale.hydrodynamic" in text
     assert f"auv-sim campaign replay {out} " in text and (out / "ecdf-settling.png").stat().st_size > 1000
+    assert (out / "scatter-settling-plant_scale_hydrodynamic.png").stat().st_size > 1000
+    assert "scatter-settling-plant_fin_time_constant_s.png" in text
     capsys.readouterr()
     assert main(["campaign", "replay", str(out), "2", "--grid", "1"]) == 0
     assert (out / "replays" / "small-2-grid1.rrd").stat().st_size > 10_000

@@ -1,6 +1,7 @@
 """A campaign's report: per controller, and per bin of each drawn value, the failure rate and the
 p5/p50/p95 of settling time, overshoot, RMS error against the command, peak fin and chatter; ECDF
-plots of settling time; the worst episodes with the command that replays them."""
+plots of settling time, scatter plots of settling time against each drawn value; the worst
+episodes with the command that replays them."""
 
 from __future__ import annotations
 
@@ -79,9 +80,42 @@ def write_report(folder: Path) -> Path:
         st = cols["settling_time_s"][k] if "settling_time_s" in cols else math.nan
         lines.append(f"| {label[k]} | {cols['episode'][k]} | {cols['grid'][k]} | {cols['status'][k]} | "
                      f"{st:.3g} | `auv-sim campaign replay {folder} {cols['episode'][k]} --grid {cols['grid'][k]}` |")
-    path = write_text(Path(folder) / "report.md", "\n".join(lines) + "\n\n![](ecdf-settling.png)\n")
+    figures = ["ecdf-settling.png"]
     _ecdf(Path(folder) / "ecdf-settling.png", cols, label)
-    return path
+    for key in [k for k in cols if k.startswith("vary.")]:
+        if all(isinstance(v, (int, float)) for v in cols[key]):
+            name = f"scatter-settling-{key[5:].replace('.', '_')}.png"
+            _scatter(Path(folder) / name, cols, label, key)
+            figures.append(name)
+    body = "\n".join(lines) + "\n\n" + "\n".join(f"![]({f})" for f in figures) + "\n"
+    return write_text(Path(folder) / "report.md", body)
+
+
+def _scatter(path: Path, cols: dict, label: np.ndarray, key: str) -> None:
+    """Settling time against one drawn value, per controller; episodes that did not settle sit at the top."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    x = np.asarray(cols[key], dtype=float)
+    settle = np.asarray(cols.get("settling_time_s", np.full(len(label), np.nan)), dtype=float)
+    finite = settle[np.isfinite(settle)]
+    top = (finite.max() * 1.08) if finite.size else 1.0
+    fig, ax = plt.subplots(figsize=(7, 4.5))
+    for name in sorted(set(label)):
+        m = label == name
+        y = np.where(np.isfinite(settle[m]), settle[m], top)
+        ax.scatter(x[m], y, s=6, alpha=0.6, label=name)
+    ax.axhline(top, color="0.6", lw=0.8, ls=":")
+    ax.set_xlabel(key[5:])
+    ax.set_ylabel("settling time, 2 % (s); dotted line: not settled or failed")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8, markerscale=2)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
+    plt.close(fig)
 
 
 def _ecdf(path: Path, cols: dict, label: np.ndarray) -> None:
