@@ -116,7 +116,8 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
                        controller.fin_limit_rad, complete, note)
 
     try:
-        with deferred_signals():
+        # a diverging run is reported by its own error; numpy's overflow warnings would only be noise
+        with deferred_signals(), np.errstate(over="ignore", invalid="ignore"):
             plant.reset(depth_m=start_depth_m, **(initial or {}))
             controller.reset()
             disturbances.reset()
