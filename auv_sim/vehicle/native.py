@@ -96,7 +96,19 @@ def library() -> ctypes.CDLL:
                              ctypes.c_void_p, ctypes.c_void_p]
     lib.auv_set_python_hook.argtypes = [ctypes.c_void_p]
     lib.auv_set_python_hook.restype = None
+    lib.auv_last_warning.restype = ctypes.c_char_p
+    lib.auv_clear_warning.restype = None
     return lib
+
+
+def warning_callback():
+    """The C function auv_warning as a ctypes function pointer for mujoco.set_mju_user_warning."""
+    return ctypes.CFUNCTYPE(None, ctypes.c_char_p)(ctypes.cast(library().auv_warning, ctypes.c_void_p).value)
+
+
+def last_warning() -> str:
+    """MuJoCo's last warning on this thread while the plant's handler was installed ("" if none)."""
+    return library().auv_last_warning().decode(errors="replace")
 
 
 def passive_callback():

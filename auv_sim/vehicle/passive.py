@@ -19,6 +19,7 @@ import mujoco
 
 _handlers: dict[int, weakref.WeakMethod | None] = {}  # model address -> NumPy handler (None: native)
 _installed = None  # the callback object handed to MuJoCo while plants exist
+_warning = None    # our mju_user_warning while plants exist (only where the user had none)
 
 
 def _dispatch(model_ptr: int, data_ptr: int) -> None:
@@ -46,11 +47,16 @@ def _callback():
 def register(model: mujoco.MjModel, handler: Callable[[int], None] | None) -> None:
     """Add a plant's model: ``handler(data_address)`` (a bound method, held weakly) for the NumPy
     backend, None for a native plant, whose forces the C callback computes from the model alone."""
-    global _installed
+    global _installed, _warning
     current = mujoco.get_mjcb_passive()
     if current is None:
         _installed = _callback()
         mujoco.set_mjcb_passive(_installed)
+        if _installed is not _C_DISPATCH and mujoco.get_mju_user_warning() is None:
+            from . import native
+
+            _warning = native.warning_callback()
+            mujoco.set_mju_user_warning(_warning)
     elif current is not _installed:
         raise RuntimeError("another mjcb_passive callback is installed; auv_sim will not replace it")
     if model._address in _handlers:
@@ -60,9 +66,13 @@ def register(model: mujoco.MjModel, handler: Callable[[int], None] | None) -> No
 
 def unregister(address: int) -> None:
     """Remove the model at ``address``; uninstall the callback if no plant is left."""
+    global _warning
     _handlers.pop(address, None)
     if not _handlers and _installed is not None and mujoco.get_mjcb_passive() is _installed:
         mujoco.set_mjcb_passive(None)
+        if _warning is not None and mujoco.get_mju_user_warning() is _warning:
+            mujoco.set_mju_user_warning(None)
+        _warning = None
 
 
 def installed() -> bool:

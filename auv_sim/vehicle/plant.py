@@ -442,7 +442,8 @@ class RemusPlant:
     def _diverged(self) -> None:
         d, lg, nq = self.data, self._last_good, self.model.nq
         what = [w.name[10:].lower() for w in _RESET_WARNINGS if d.warning[w].number]
-        reset = f" (MuJoCo reset the data: bad {', '.join(what)})" if what else ""
+        said = native.last_warning().strip() if self._lib is not None else ""
+        reset = f" (MuJoCo reset the data: bad {', '.join(what)}{'; ' + said if said else ''})" if what else ""
         dt = self.model.opt.timestep
         raise PlantDiverged(f"non-finite state at t = {lg[0] + dt:.3f} s; last finite state at "
                             f"t = {lg[0]:.3f} s: qpos = {lg[1:1 + nq].round(4)}, qvel = {lg[1 + nq:].round(4)}{reset}")

@@ -30,6 +30,16 @@ enum {
 #define MAX_PAIRS 32
 
 static void (*python_hook)(const mjModel*, mjData*) = NULL;
+static _Thread_local char last_warning[512];
+
+/* mju_user_warning while plants exist: keep MuJoCo's message (the plant quotes it in its divergence
+ * error) instead of printing it and writing MUJOCO_LOG.TXT into the user's working folder. */
+void auv_warning(const char* msg) {
+  strncpy(last_warning, msg, sizeof(last_warning) - 1);
+  last_warning[sizeof(last_warning) - 1] = 0;
+}
+const char* auv_last_warning(void) { return last_warning; }
+void auv_clear_warning(void) { last_warning[0] = 0; }
 
 void auv_set_python_hook(void (*hook)(const mjModel*, mjData*)) { python_hook = hook; }
 int auv_header_version(void) { return mjVERSION_HEADER; }
@@ -171,6 +181,7 @@ static int resets(const mjData* d) {
 int auv_step(const mjModel* m, mjData* d, int n, mjtNum fin_cmd, mjtNum* log, mjtNum* last_good) {
   int nq = m->nq, nv = m->nv, stride = 3 + nq + nv;
   int native = params(m) != NULL;
+  last_warning[0] = 0; /* a divergence quotes only what MuJoCo said during this call */
   mjtNum dt = m->opt.timestep;
   for (int i = 0; i < n; i++) {
     int before = resets(d);
