@@ -32,13 +32,18 @@ def test_a_divergence_quotes_mujoco_and_leaves_no_log_file(tmp_path, monkeypatch
     """While plants exist, MuJoCo's warning is kept for the error, not printed or written to
     MUJOCO_LOG.TXT in the user's folder; the handler goes when the last plant does."""
     monkeypatch.chdir(tmp_path)
-    with RemusPlant() as p:
-        p.reset()
-        p.data.qvel[0] = 1e11
-        with pytest.raises(PlantDiverged, match=r"bad qvel; Nan, Inf or huge value in QVEL at DOF 0"):
-            p.step(0.0)
-    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
-    assert mujoco.get_mju_user_warning() is None
+    theirs = mujoco.get_mju_user_warning()  # dm_control, once imported by another test, installs its own
+    mujoco.set_mju_user_warning(None)
+    try:
+        with RemusPlant() as p:
+            p.reset()
+            p.data.qvel[0] = 1e11
+            with pytest.raises(PlantDiverged, match=r"bad qvel; Nan, Inf or huge value in QVEL at DOF 0"):
+                p.step(0.0)
+        assert not (tmp_path / "MUJOCO_LOG.TXT").exists()
+        assert mujoco.get_mju_user_warning() is None
+    finally:
+        mujoco.set_mju_user_warning(theirs)
 
 
 def test_openloop_that_diverges_keeps_its_rows_and_never_runs_backwards():

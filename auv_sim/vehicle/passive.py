@@ -52,13 +52,13 @@ def register(model: mujoco.MjModel, handler: Callable[[int], None] | None) -> No
     if current is None:
         _installed = _callback()
         mujoco.set_mjcb_passive(_installed)
-        if _installed is not _C_DISPATCH and mujoco.get_mju_user_warning() is None:
-            from . import native
-
-            _warning = native.warning_callback()
-            mujoco.set_mju_user_warning(_warning)
     elif current is not _installed:
         raise RuntimeError("another mjcb_passive callback is installed; auv_sim will not replace it")
+    if _warning is None and _installed is not _C_DISPATCH and mujoco.get_mju_user_warning() is None:
+        from . import native
+
+        _warning = native.warning_callback()
+        mujoco.set_mju_user_warning(_warning)
     if model._address in _handlers:
         raise RuntimeError("this MjModel already has a passive handler registered")
     _handlers[model._address] = weakref.WeakMethod(handler) if handler is not None else None
