@@ -177,35 +177,26 @@ _CACHE: dict = {}
 
 
 def _cached_on_disk(key: tuple, compute) -> ReferenceModel:
-    """A design from the user cache (auv_sim.common.cache), keyed by its inputs and this module's
-    source, or computed and stored there (a design takes about 0.7 s; loading it, milliseconds)."""
-    import hashlib
-    import json
+    """A design from the user cache (``memo_json``), keyed by its inputs and this module's source, or
+    computed and stored there (a design takes about 0.7 s; loading it, milliseconds). JSON floats
+    round-trip exactly."""
     from dataclasses import asdict
 
-    from auv_sim.common.atomic import atomic_path
-    from auv_sim.common.cache import cache_dir
+    from auv_sim.common.cache import memo_json
 
-    digest = hashlib.sha256(repr(key).encode() + Path(__file__).read_bytes()).hexdigest()[:24]
-    path = cache_dir() / "designs" / f"{digest}.npz"
-    try:
-        with np.load(path) as z:
-            meta = json.loads(str(z["meta"]))
-            return ReferenceModel(z["Am"], z["Bm"], z["K"], meta["kz"], meta["name"], meta["step_m"],
-                                  StepMetrics(*meta["metrics"]), meta["peak_fin_rad"], meta["peak_pitch_rad"],
-                                  tuple(meta["erzberger"]), meta["meets_targets"], meta["message"], z["poles"])
-    except (OSError, KeyError, ValueError, TypeError):
-        pass
-    rm = compute()
-    meta = {"kz": rm.kz, "name": rm.name, "step_m": rm.step_m, "metrics": list(asdict(rm.metrics).values()),
-            "peak_fin_rad": rm.peak_fin_rad, "peak_pitch_rad": rm.peak_pitch_rad,
-            "erzberger": list(rm.erzberger_residuals), "meets_targets": rm.meets_targets, "message": rm.message}
-    try:
-        with atomic_path(path) as tmp, tmp.open("wb") as f:
-            np.savez(f, Am=rm.Am, Bm=rm.Bm, K=rm.K, poles=rm.poles, meta=json.dumps(meta))
-    except OSError:
-        pass  # a cache that cannot be written only costs time
-    return rm
+    def encoded() -> dict:
+        rm = compute()
+        return {"Am": rm.Am.tolist(), "Bm": rm.Bm.tolist(), "K": rm.K.tolist(), "kz": rm.kz, "name": rm.name,
+                "step_m": rm.step_m, "metrics": list(asdict(rm.metrics).values()), "peak_fin_rad": rm.peak_fin_rad,
+                "peak_pitch_rad": rm.peak_pitch_rad, "erzberger": list(rm.erzberger_residuals),
+                "meets_targets": rm.meets_targets, "message": rm.message,
+                "poles": [[p.real, p.imag] for p in np.asarray(rm.poles, dtype=complex)]}
+
+    d = memo_json("designs", repr(key), encoded, version=Path(__file__).read_bytes())
+    poles = np.array([complex(re, im) for re, im in d["poles"]])
+    return ReferenceModel(np.array(d["Am"]), np.array(d["Bm"]), np.array(d["K"]), d["kz"], d["name"], d["step_m"],
+                          StepMetrics(*d["metrics"]), d["peak_fin_rad"], d["peak_pitch_rad"], tuple(d["erzberger"]),
+                          d["meets_targets"], d["message"], poles)
 
 
 def _design(model, step_m, overshoot_pct, rise_time_s, settling_time_s, fin_lim, pitch_limit_rad):
