@@ -148,17 +148,12 @@ def _cmd_openloop(args) -> int:
     from .experiments.experiment import EXIT_RUN_FAILED
     from .vehicle.actuator import FinConfig
     from .vehicle.coefficients import resolve
-    from .vehicle.openloop import parse_schedule, run_openloop
+    from .vehicle.openloop import parse_schedule, run_openloop, step_count
     from .vehicle.plant import PlantDiverged, RemusPlant
     from .vehicle.trim import level_trim
 
-    from .vehicle.openloop import MAX_STEPS
-
     schedule = parse_schedule(args.schedule)
-    n = args.duration / args.timestep
-    if n > MAX_STEPS:
-        raise InputError(f"openloop: --duration {args.duration:g} is {n:,.0f} physics steps of {args.timestep:g} s; "
-                         f"allowed: 1 to {MAX_STEPS:,}")
+    step_count(args.duration, args.timestep, "openloop: --duration")  # refused before any plant is built
     late = [f"{t:g}" for t, _ in schedule if t >= args.duration]
     if late:
         raise InputError(f"--schedule: entries at t = {', '.join(late)} s come after the run's end "

@@ -73,6 +73,15 @@ class RunResult:
         return self.signals[key]
 
 
+def control_substeps(period_s: float, dt: float) -> int:
+    """Physics steps per control period; a ValueError if the period is not a whole number of them."""
+    ratio = period_s / dt
+    n_sub = int(round(ratio))
+    if n_sub < 1 or abs(ratio - n_sub) > 1e-6:
+        raise ValueError(f"control period {period_s} s is not a whole number of physics steps of {dt} s")
+    return n_sub
+
+
 def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float, *,
                     disturbances: Disturbances = Disturbances(), reference=None,
                     start_depth_m: float = 0.0, initial: dict | None = None,
@@ -83,11 +92,7 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
     One plant call per control period (the plant logs every physics step into a preallocated
     array); the named signals are derived from that log once, at the end."""
     dt = plant.timestep_s
-    ratio = controller.period_s / dt
-    n_sub = int(round(ratio))
-    if n_sub < 1 or abs(ratio - n_sub) > 1e-6:
-        raise ValueError(f"control period {controller.period_s} s is not a whole number of physics steps "
-                         f"of {dt} s")
+    n_sub = control_substeps(controller.period_s, dt)
     if not (duration_s > 0 and math.isfinite(duration_s)):
         raise ValueError(f"duration_s must be positive, got {duration_s!r}")
     n = int(round(duration_s / dt))

@@ -12,7 +12,7 @@ from ..common.errors import InputError
 from ..vehicle import linear
 from ..vehicle.actuator import FinConfig
 from . import metrics
-from .closed_loop import ClosedLoopDiverged, Envelope, RunInterrupted, RunResult, run_closed_loop
+from .closed_loop import ClosedLoopDiverged, Envelope, RunInterrupted, RunResult, control_substeps, run_closed_loop
 from .scenario import Scenario, ScenarioError, design_coefficients, plant_coefficients
 
 # Exit status of a run that diverged or left its envelope (bad input is 2, an interrupt 128 + signal).
@@ -77,10 +77,11 @@ def build_controller(sc: Scenario, model: linear.LinearModel):
                                                                                    ctrl.name)
     except InputError as e:
         raise ScenarioError(f"{sc.where}: [controller] {e}") from None
-    ratio = ctrl.period_s / sc.physics_timestep_s
-    if abs(ratio - round(ratio)) > 1e-6 or round(ratio) < 1:
+    try:
+        control_substeps(ctrl.period_s, sc.physics_timestep_s)
+    except ValueError:
         raise ScenarioError(f"{sc.where}: [scenario] physics_timestep_s = {sc.physics_timestep_s:g} s does not "
-                            f"divide the controller's period of {ctrl.period_s:g} s ({ctrl.rate_hz:g} Hz)")
+                            f"divide the controller's period of {ctrl.period_s:g} s ({ctrl.rate_hz:g} Hz)") from None
     return ctrl, reference
 
 

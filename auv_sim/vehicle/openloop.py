@@ -78,6 +78,17 @@ def parse_schedule(pairs: Sequence[str]) -> list[tuple[float, float]]:
     return out
 
 
+def step_count(duration_s: float, timestep_s: float, name: str = "duration_s") -> int:
+    """The number of physics steps of a run, refused (naming ``name``) outside 1 .. MAX_STEPS."""
+    if isinstance(duration_s, bool) or not (duration_s > 0 and math.isfinite(duration_s)):
+        raise InputError(f"{name} must be positive and finite, got {duration_s!r}")
+    n = int(round(duration_s / timestep_s))
+    if n < 1 or n > MAX_STEPS:
+        raise InputError(f"{name} = {duration_s:g} s is {n:,} physics steps of {timestep_s:g} s; "
+                         f"allowed: 1 to {MAX_STEPS:,}")
+    return n
+
+
 def run_openloop(plant, command: "Callable[[float], float] | Sequence[tuple[float, float]]",
                  duration_s: float, **initial: float) -> TimeHistory:
     """Run ``plant`` for ``duration_s`` under ``command`` (callable of time in s, or a piecewise-constant
@@ -87,12 +98,7 @@ def run_openloop(plant, command: "Callable[[float], float] | Sequence[tuple[floa
     as ``err.partial`` (a TimeHistory)."""
     if not callable(command):
         command = piecewise_constant(command)
-    if isinstance(duration_s, bool) or not (duration_s > 0 and math.isfinite(duration_s)):
-        raise InputError(f"duration_s must be positive and finite, got {duration_s!r}")
-    n = int(round(duration_s / plant.timestep_s))
-    if n < 1 or n > MAX_STEPS:
-        raise InputError(f"duration_s = {duration_s:g} s is {n:,} physics steps of {plant.timestep_s:g} s; "
-                         f"allowed: 1 to {MAX_STEPS:,}")
+    n = step_count(duration_s, plant.timestep_s)
     out = np.full((len(COLUMNS), n + 1), np.nan)
     done = 0
     try:
