@@ -321,9 +321,7 @@ class Store:
         if not files:
             return None
         table = pa.concat_tables([pq.read_table(f) for f in files], promote_options="permissive")
-        order = sorted(range(table.num_rows), key=lambda k: (table.column("grid")[k].as_py(),
-                                                             table.column("episode")[k].as_py()))
-        table = table.take(order)
+        table = table.sort_by([("grid", "ascending"), ("episode", "ascending")])
         keys = list(zip(table.column("grid").to_pylist(), table.column("episode").to_pylist()))
         keep = [k for k in range(len(keys)) if k == 0 or keys[k] != keys[k - 1]]  # a chunk stored twice
         return table.take(keep)
