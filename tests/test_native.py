@@ -169,3 +169,18 @@ def test_without_a_compiler_the_plant_says_why_and_falls_back(monkeypatch, tmp_p
             P._choose_backend("native")
     finally:
         native.library.cache_clear()
+
+
+def test_the_loops_scalar_depth_plane_agrees_with_the_vectorised_signals():
+    """depth_plane (the closed loop's per-period read) and signals (the whole log) are two codings of
+    the same quaternion formulas; state() is signals of the current row."""
+    with RemusPlant() as p:
+        p.reset(theta_rad=0.3, phi_rad=-0.1, w_mps=0.2, q_rad_s=0.1)
+        log = np.zeros((50, LOG_WIDTH))
+        p.advance(0.1, 50, log)
+        s = p.signals(log)
+        for i in (0, 17, 49):
+            w, q, z, theta = p.depth_plane(log[i])
+            assert (w, q, z, theta) == pytest.approx((s["w"][i], s["q"][i], s["z"][i], s["theta"][i]), abs=1e-14)
+        st = p.state()
+        assert (st.theta, st.w, st.psi) == (s["theta"][-1], s["w"][-1], s["psi"][-1])

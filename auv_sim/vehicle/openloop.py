@@ -99,23 +99,24 @@ def run_openloop(plant, command: "Callable[[float], float] | Sequence[tuple[floa
     if not callable(command):
         command = piecewise_constant(command)
     n = step_count(duration_s, plant.timestep_s)
-    out = np.full((len(COLUMNS), n + 1), np.nan)
+    raw = np.empty((n + 1, plant.LOG_WIDTH))
     done = 0
     try:
         with deferred_signals():
-            s = plant.reset(**initial)
-            _put(out, 0, s)
+            plant.reset(**initial)
+            plant.log_state(raw[0])
             done = 1
+            advance = plant.stepper(raw)
             for i in range(1, n + 1):
                 raise_if_interrupted()
-                s = plant.step(float(command(plant.t)))
-                _put(out, i, s)
+                advance(float(command(plant.t)), i, 1)
                 done = i + 1
     except (PlantDiverged, KeyboardInterrupt) as e:
-        e.partial = TimeHistory(*out[:, :done])
+        e.partial = _history(plant, raw[:done])
         raise
-    return TimeHistory(*out)
+    return _history(plant, raw)
 
 
-def _put(out: np.ndarray, i: int, s) -> None:
-    out[:, i] = (s.t, s.x, s.z, s.theta, s.u, s.w, s.q, s.fin_cmd, s.fin)
+def _history(plant, raw: np.ndarray) -> TimeHistory:
+    s = plant.signals(raw)
+    return TimeHistory(*(np.array(s[c]) for c in COLUMNS))

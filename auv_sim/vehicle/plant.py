@@ -63,12 +63,6 @@ def euler_to_quat(phi: float, theta: float, psi: float) -> np.ndarray:
                      cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy])
 
 
-def rotation_to_euler(rot: np.ndarray) -> tuple[float, float, float]:
-    """ZYX Euler angles (phi, theta, psi) of a body-to-world rotation matrix."""
-    theta = -math.asin(max(-1.0, min(1.0, rot[2, 0])))
-    return math.atan2(rot[2, 1], rot[2, 2]), theta, math.atan2(rot[1, 0], rot[0, 0])
-
-
 @dataclass(frozen=True)
 class VehicleState:
     """Vehicle state in SNAME units: NED position (m), Euler angles (rad), body velocities (m/s, rad/s)
@@ -182,7 +176,6 @@ class RemusPlant:
         self._ma_full = np.zeros((m.nv, m.nv))
         self._mfull = np.zeros((m.nv, m.nv))
         self._bias = np.zeros(m.nv)
-        self._rot = np.empty(9)
         # With only the free joint, M_gen = T^T M_b T for the constant body-frame matrix M_b (T =
         # diag(R^T, I) maps qvel to body velocity), so (M_RB + M_A)^-1 needs no solve per call:
         # M_A (M_RB + M_A)^-1 in generalised coordinates is T^T [M_A (M_b + M_A)^-1] T.
@@ -484,18 +477,12 @@ class RemusPlant:
         }
 
     def state(self) -> VehicleState:
-        """The state in SNAME units; attitude from qpos (after an RK4 step xmat holds the last stage's)."""
-        d, a, v = self.data, self._qpos0, self._dof0
-        rot = self._rot
-        mujoco.mju_quat2Mat(rot, d.qpos[a + 3:a + 7])
-        r = rot.reshape(3, 3)
-        phi, theta, psi = rotation_to_euler(r)
-        vb = r.T @ d.qvel[v:v + 3]
-        p, q, rr = d.qvel[v + 3:v + 6]
-        x, y, z = d.qpos[a:a + 3]
-        return VehicleState(float(d.time), float(x), float(y), float(z), phi, theta, psi,
-                            float(vb[0]), float(vb[1]), float(vb[2]), float(p), float(q), float(rr),
-                            self.fin.command_rad, self.fin.angle_rad)
+        """The state in SNAME units: :meth:`signals` of the current raw row (attitude from qpos; after an
+        RK4 step xmat holds the last stage's kinematics)."""
+        row = np.empty((1, LOG_WIDTH))
+        self.log_state(row[0])
+        s = self.signals(row)
+        return VehicleState(*(float(s[k][0]) for k in VehicleState.__dataclass_fields__))
 
     def forward(self) -> None:
         """mj_forward with this plant's hydrodynamics; re-raises an error from the callback."""
