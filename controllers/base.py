@@ -172,3 +172,93 @@ class Controller(ABC):
     def reference_depth(self) -> float | None:
         """The reference model's depth (m) at the last step, if the controller has one."""
         return None
+
+    @classmethod
+    def batch(cls, controllers: "list[Controller]") -> "ControllerBatch":
+        """One vectorised step over many designed controllers of this class with equal settings
+        (each its own design); subclasses override it, the default loops over :meth:`control`."""
+        return LoopedBatch(controllers)
+
+
+class ControllerBatch:
+    """Many controllers stepped as one: :meth:`control` takes the states of all vehicles, (n, 4),
+    and their depth commands, (n,), and returns the (clipped) fin commands, (n,); a non-finite
+    command is returned as NaN for the caller to report. Rows of vehicles the caller has stopped
+    may hold anything and are ignored. A subclass computes what each controller's own
+    :meth:`Controller.control` would, to rounding (agreement tested against single runs)."""
+
+    def __init__(self, controllers: "list[Controller]"):
+        if not controllers:
+            raise ValueError("a controller batch needs at least one controller")
+        kinds = {(type(c), repr(c.settings)) for c in controllers}
+        if len(kinds) != 1:
+            raise ValueError("controllers in a batch need one class and equal settings")
+        self.controllers = list(controllers)
+        self.n = len(controllers)
+        self.period_s = controllers[0].period_s
+        self.lim = np.array([c.fin_limit_rad for c in controllers])
+
+    def stack(self, attr: str) -> np.ndarray:
+        """An attribute of every controller as one array with the batch as the first axis."""
+        return np.array([np.asarray(_get(c, attr), dtype=float) for c in self.controllers])
+
+    def reset(self) -> None:
+        raise NotImplementedError
+
+    def control(self, t_s: float, x: np.ndarray, depth_cmd_m: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+    def clip(self, u: np.ndarray) -> np.ndarray:
+        """Within the fin limit, as :meth:`Controller.control`; NaN where ``u`` is not finite."""
+        return np.where(np.isfinite(u), np.minimum(np.maximum(u, -self.lim), self.lim), math.nan)
+
+    def telemetry(self) -> dict[str, np.ndarray]:
+        return {}
+
+    def reference_depth(self) -> np.ndarray | None:
+        return None
+
+
+def _get(obj, dotted: str):
+    for part in dotted.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+class LoopedBatch(ControllerBatch):
+    """The fallback batch: each controller's own :meth:`Controller.control`, one after another."""
+
+    def reset(self) -> None:
+        for c in self.controllers:
+            c.reset()
+
+    def control(self, t_s, x, depth_cmd_m):
+        out = np.empty(self.n)
+        for b, c in enumerate(self.controllers):
+            try:
+                out[b] = c.control(t_s, x[b], float(depth_cmd_m[b]))
+            except FloatingPointError:
+                out[b] = math.nan
+        return out
+
+    def telemetry(self):
+        rows = [c.telemetry() for c in self.controllers]
+        return {k: np.array([r.get(k, math.nan) for r in rows]) for k in rows[0]} if rows else {}
+
+    def reference_depth(self):
+        refs = [c.reference_depth() for c in self.controllers]
+        return None if refs[0] is None else np.array(refs, dtype=float)
+
+
+def rowdot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """sum_i a[..., i] * b[..., i], added left to right: a stated order of summation, the same for a
+    row whatever the batch around it (BLAS promises no order)."""
+    out = a[..., 0] * b[..., 0]
+    for i in range(1, a.shape[-1]):
+        out = out + a[..., i] * b[..., i]
+    return out
+
+
+def matvec(m: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """m[..., r, c] @ v[..., c] per batch row, as :func:`rowdot` (fixed order)."""
+    return rowdot(m, v[..., None, :])

@@ -12,7 +12,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import solve_continuous_are
 
-from .base import Controller, DEFAULT_RATE_HZ, SettingsError, as_matrix, check_positive, require_positive_definite
+from .base import (Controller, ControllerBatch, DEFAULT_RATE_HZ, SettingsError, as_matrix, check_positive,
+                   require_positive_definite, rowdot)
 
 
 @dataclass
@@ -48,6 +49,7 @@ class LQR(Controller):
             raise SettingsError(f"{self.name}: Riccati equation has no stabilising solution: {e}") from None
         self.K = (b.T @ p / st.r).ravel()
         self.closed_loop_poles = np.linalg.eigvals(a - b @ self.K[None, :])
+        self._k = [float(v) for v in self.K]  # u = -K x_aug summed left to right (as LQRBatch)
         self.reset()
 
     def reset(self) -> None:
@@ -55,14 +57,44 @@ class LQR(Controller):
 
     def _step(self, t_s, x, depth_cmd_m):
         e = x[2] - depth_cmd_m
-        xa = np.array([x[0], x[1], e, x[3], self.integral])[: len(self.K)]
-        u = -float(self.K @ xa)
-        if len(self.K) == 5:
+        k = self._k
+        u = -(k[0] * x[0] + k[1] * x[1] + k[2] * e + k[3] * x[3] + (k[4] * self.integral if len(k) == 5 else 0.0))
+        if len(k) == 5:
             saturated = abs(u) >= self.fin_limit_rad
             # integrate unless the fin is saturated and integrating would push it further
             if abs(e) < self.settings.integral_zone_m and not (saturated and np.sign(-self.K[4] * e) == np.sign(u)):
                 self.integral += e * self.period_s
         return u
+
+    def telemetry(self):
+        return {"integral_m_s": self.integral}
+
+    @classmethod
+    def batch(cls, controllers):
+        return LQRBatch(controllers)
+
+
+class LQRBatch(ControllerBatch):
+    """:meth:`LQR._step` over a batch (each controller its own K)."""
+
+    def __init__(self, controllers):
+        super().__init__(controllers)
+        self.K = self.stack("K")
+        self.zone = controllers[0].settings.integral_zone_m
+        self.reset()
+
+    def reset(self):
+        self.integral = np.zeros(self.n)
+
+    def control(self, t_s, x, depth_cmd_m):
+        e = x[:, 2] - depth_cmd_m
+        xa = np.column_stack((x[:, 0], x[:, 1], e, x[:, 3], self.integral))[:, :self.K.shape[1]]
+        u = -rowdot(self.K, xa)
+        if self.K.shape[1] == 5:
+            saturated = np.abs(u) >= self.lim
+            grow = (np.abs(e) < self.zone) & ~(saturated & (np.sign(-self.K[:, 4] * e) == np.sign(u)))
+            self.integral = np.where(grow, self.integral + e * self.period_s, self.integral)
+        return self.clip(u)
 
     def telemetry(self):
         return {"integral_m_s": self.integral}

@@ -27,10 +27,10 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .reference_loop import ReferenceLoop
+from .reference_loop import ReferenceLoop, ReferenceLoopBatch
 from .reference_model import reference_settings
-from .base import (Controller, DEFAULT_RATE_HZ, as_matrix, check_choice, check_nonnegative,
-                   check_positive, require_positive_definite)
+from .base import (Controller, ControllerBatch, DEFAULT_RATE_HZ, as_matrix, check_choice, check_nonnegative,
+                   check_positive, matvec, require_positive_definite, rowdot)
 
 
 @dataclass
@@ -152,3 +152,76 @@ class MRAC(Controller):
         dk = kx - self.Kx0
         return {"y_e": self.y_e, "gain_change_norm": math.sqrt(dk @ dk),
                 "K_u": float(ku), "bias_rad": self.kb}
+
+    @classmethod
+    def batch(cls, controllers):
+        return MRACBatch(controllers)
+
+
+class MRACBatch(ControllerBatch):
+    """:meth:`MRAC._step` over a batch (each controller its own design), every option included."""
+
+    def __init__(self, controllers):
+        super().__init__(controllers)
+        self.st = st = controllers[0].settings
+        self.loop = ReferenceLoopBatch([c.loop for c in controllers])
+        self.alpha, self.alpha_p = self.stack("alpha"), self.stack("alpha_p")
+        self.Kx0, self.Ku0 = self.stack("Kx0"), self.stack("Ku0")
+        if st.projection is not None:
+            self.bx = st.projection * np.maximum(np.abs(self.Kx0), 0.01)
+            self.bu = st.projection * np.maximum(np.abs(self.Ku0), 0.01)
+        self.reset()
+
+    def reset(self):
+        self.loop.reset()
+        self.Kx_i = np.zeros((self.n, 4))
+        self.Ku_i = np.zeros(self.n)
+        self.kb = np.zeros(self.n)
+        self.y_e = np.zeros(self.n)
+        self.saturated = np.zeros(self.n, dtype=bool)
+        self.kx, self.ku = self.Kx0.copy(), self.Ku0.copy()
+
+    def control(self, t_s, x, depth_cmd_m):
+        st, T, u_m = self.st, self.period_s, depth_cmd_m
+        y_e = self.y_e = self.loop.output_error(x)
+        adapt = np.abs(y_e) > st.dead_zone
+        if st.saturation == "freeze":
+            adapt &= ~self.saturated
+        if st.law == "integral":
+            dkx = -y_e[:, None] * matvec(self.alpha, x)
+            dku = -st.beta * y_e * u_m
+            dkb = -st.bias_gain * y_e
+            leak = st.sigma + st.e_mod * np.abs(y_e)
+            dkx = dkx - leak[:, None] * self.Kx_i
+            dku = dku - leak * self.Ku_i
+            dkb = dkb - leak * self.kb
+            kx_i, ku_i, kb = self.Kx_i + T * dkx, self.Ku_i + T * dku, self.kb + T * dkb
+            if st.projection is not None:
+                kx_i = np.clip(kx_i, -self.bx, self.bx)
+                ku_i = np.minimum(np.maximum(ku_i, -self.bu), self.bu)
+                kb = np.minimum(np.maximum(kb, -self.lim), self.lim)
+            self.Kx_i = np.where(adapt[:, None], kx_i, self.Kx_i)
+            self.Ku_i = np.where(adapt, ku_i, self.Ku_i)
+            self.kb = np.where(adapt, kb, self.kb)
+        kx = self.Kx0 + self.Kx_i
+        ku = self.Ku0 + self.Ku_i
+        a = adapt[:, None]
+        kx = np.where(a, kx - y_e[:, None] * matvec(self.alpha_p, x), kx)
+        ku = np.where(adapt, ku - st.beta_p * y_e * u_m, ku)
+        if st.law == "paper":
+            kx = np.where(a, kx - y_e[:, None] * matvec(self.alpha, x), kx)
+            ku = np.where(adapt, ku - st.beta * y_e * u_m, ku)
+        self.kx, self.ku = kx, ku
+        u = rowdot(kx, x) + ku * u_m + self.kb
+        u_sat = self.clip(u)
+        self.saturated = u_sat != u
+        self.loop.advance(u_m, u, u_sat, hedge_saturation=st.saturation == "hedge", hedge_lag=st.actuator_hedge)
+        return u_sat
+
+    def reference_depth(self):
+        return self.loop.z_m
+
+    def telemetry(self):
+        dk = self.kx - self.Kx0
+        return {"y_e": self.y_e, "gain_change_norm": np.sqrt(rowdot(dk, dk)),
+                "K_u": self.ku, "bias_rad": self.kb}

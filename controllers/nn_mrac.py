@@ -25,8 +25,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import Controller, DEFAULT_RATE_HZ, SettingsError, check_choice, check_positive
-from .reference_loop import ReferenceLoop
+from .base import (Controller, ControllerBatch, DEFAULT_RATE_HZ, SettingsError, check_choice, check_positive, matvec,
+                   rowdot)
+from .reference_loop import ReferenceLoop, ReferenceLoopBatch
 from .reference_model import reference_settings
 
 WEIGHTS_DIR = Path(__file__).with_name("weights")
@@ -147,6 +148,65 @@ class NNMRAC(Controller):
         dw = self.w - self.w0
         return {"y_e": self.y_e, "u_nn_rad": self.u_nn, "weight_norm": math.sqrt(self.w @ self.w),
                 "weight_change_norm": math.sqrt(dw @ dw)}
+
+    @classmethod
+    def batch(cls, controllers):
+        return NNMRACBatch(controllers)
+
+
+class NNMRACBatch(ControllerBatch):
+    """:meth:`NNMRAC._step` over a batch (each controller its own weights and design)."""
+
+    def __init__(self, controllers):
+        super().__init__(controllers)
+        self.st = controllers[0].settings
+        self.n_in = controllers[0].n_in
+        self.loop = ReferenceLoopBatch([c.loop for c in controllers])
+        self.Kx0, self.Ku0 = self.stack("Kx0"), self.stack("Ku0")
+        self.W1, self.b1, self.w0 = self.stack("W1"), self.stack("b1"), self.stack("w0")
+        self.tanh_b1 = self.stack("_tanh_b1")
+        self.online = controllers[0].online
+        self.reset()
+
+    def reset(self):
+        self.loop.reset()
+        self.w = self.w0.copy()
+        self.y_e = np.zeros(self.n)
+        self.u_nn = np.zeros(self.n)
+        self.saturated = np.zeros(self.n, dtype=bool)
+
+    def control(self, t_s, x, depth_cmd_m):
+        st, T, u_m = self.st, self.period_s, depth_cmd_m
+        self.y_e = y_e = self.loop.output_error(x)
+        z, z_m = x[:, 2], self.loop.x_m[:, 2]
+        cols = (z, z_m - z, u_m) if self.n_in == 3 else (z, z_m - z, u_m, x[:, 0], x[:, 1], x[:, 3])
+        xi = np.column_stack(cols) / _SCALES[self.n_in]
+        h = np.ones((self.n, self.W1.shape[1] + 1))
+        h[:, :-1] = np.tanh(matvec(self.W1, xi) + self.b1) - self.tanh_b1
+        if self.online:
+            w = self.w + T * (-st.gamma * h * y_e[:, None])
+            if st.projection is not None:
+                dw = w - self.w0
+                norm = np.sqrt(rowdot(dw, dw))
+                w = np.where((norm > st.projection)[:, None],
+                             self.w0 + dw * (st.projection / np.where(norm > 0, norm, 1.0))[:, None], w)
+            if st.saturation == "freeze":
+                w = np.where(self.saturated[:, None], self.w, w)
+            self.w = w
+        self.u_nn = rowdot(self.w, h)
+        u = (rowdot(self.Kx0, x) + self.Ku0 * u_m) + self.u_nn
+        u_sat = self.clip(u)
+        self.saturated = u_sat != u
+        self.loop.advance(u_m, u, u_sat, hedge_saturation=st.saturation == "hedge", hedge_lag=st.actuator_hedge)
+        return u_sat
+
+    def reference_depth(self):
+        return self.loop.z_m
+
+    def telemetry(self):
+        dw = self.w - self.w0
+        return {"y_e": self.y_e, "u_nn_rad": self.u_nn, "weight_norm": np.sqrt(rowdot(self.w, self.w)),
+                "weight_change_norm": np.sqrt(rowdot(dw, dw))}
 
 
 def load_weights(path: Path, model, inputs: str, owner: str):

@@ -14,7 +14,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from .base import Controller, DEFAULT_RATE_HZ, check_positive
+import numpy as np
+
+from .base import Controller, ControllerBatch, DEFAULT_RATE_HZ, check_positive
 
 
 @dataclass
@@ -67,6 +69,40 @@ class CascadePID(Controller):
             self.integral += e * self.period_s
         self.theta_cmd = theta_c
         return u
+
+    def telemetry(self):
+        return {"theta_cmd_rad": self.theta_cmd, "integral_m_s": self.integral}
+
+    @classmethod
+    def batch(cls, controllers):
+        return PIDBatch(controllers)
+
+
+class PIDBatch(ControllerBatch):
+    """:meth:`CascadePID._step` over a batch, the same operations in the same order."""
+
+    def __init__(self, controllers):
+        super().__init__(controllers)
+        self.kp, self.ki = self.stack("kp"), self.stack("ki")
+        self.k_theta, self.k_q, self.theta_max = self.stack("k_theta"), self.stack("k_q"), self.stack("theta_max")
+        self.zone = controllers[0].settings.integral_zone_m
+        self.reset()
+
+    def reset(self):
+        self.integral = np.zeros(self.n)
+        self.theta_cmd = np.zeros(self.n)
+
+    def control(self, t_s, x, depth_cmd_m):
+        q, z, theta = x[:, 1], x[:, 2], x[:, 3]
+        e = depth_cmd_m - z
+        raw = -(self.kp * e + self.ki * self.integral)
+        theta_c = np.minimum(np.maximum(raw, -self.theta_max), self.theta_max)
+        u = self.k_theta * (theta - theta_c) + self.k_q * q
+        saturated = (theta_c != raw) | (np.abs(u) >= self.lim)
+        grow = (self.ki != 0) & (np.abs(e) < self.zone) & ~(saturated & (e * self.integral > 0))
+        self.integral = np.where(grow, self.integral + e * self.period_s, self.integral)
+        self.theta_cmd = theta_c
+        return self.clip(u)
 
     def telemetry(self):
         return {"theta_cmd_rad": self.theta_cmd, "integral_m_s": self.integral}

@@ -9,7 +9,7 @@ from scipy.linalg import solve_continuous_lyapunov
 from auv_sim.vehicle.linear import zoh
 
 from . import reference_model as ref
-from .base import SettingsError, as_matrix, check_nonnegative, require_positive_definite
+from .base import SettingsError, as_matrix, check_nonnegative, matvec, require_positive_definite, rowdot
 from .hedging import ActuatorHedge
 
 
@@ -54,3 +54,34 @@ class ReferenceLoop:
         dx = self.hedge.correction(u, u_sat, saturation=hedge_saturation, lag=hedge_lag)
         if dx is not None:
             self.x_m += dx
+
+
+class ReferenceLoopBatch:
+    """:class:`ReferenceLoop`'s sampled update and output error over a batch of loops."""
+
+    def __init__(self, loops: "list[ReferenceLoop]"):
+        self.phi = np.array([lp.phi for lp in loops])
+        self.g = np.array([lp._g for lp in loops])
+        self.pb = np.array([lp._pb for lp in loops])
+        self.gam_b = np.array([lp.hedge._gam_b[:, 0] for lp in loops])
+        self.lag_gain = np.array([lp.hedge._gain for lp in loops])
+        self.lag_decay = np.array([lp.hedge._decay for lp in loops])
+        self.n = len(loops)
+        self.reset()
+
+    def reset(self) -> None:
+        self.x_m = np.zeros((self.n, 4))
+        self.z_m = np.zeros(self.n)
+        self.fin_model = np.zeros(self.n)
+
+    def output_error(self, x: np.ndarray) -> np.ndarray:
+        return rowdot(self.pb, x - self.x_m)
+
+    def advance(self, u_m, u, u_sat, *, hedge_saturation: bool, hedge_lag: bool) -> None:
+        self.z_m = self.x_m[:, 2].copy()
+        self.x_m = matvec(self.phi, self.x_m) + self.g * u_m[:, None]
+        if hedge_saturation:
+            self.x_m += np.where((u_sat != u)[:, None], self.gam_b * (u_sat - u)[:, None], 0.0)
+        if hedge_lag:
+            self.x_m += self.lag_gain * (self.fin_model - u_sat)[:, None]
+            self.fin_model = u_sat + (self.fin_model - u_sat) * self.lag_decay

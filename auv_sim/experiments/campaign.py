@@ -213,12 +213,11 @@ def _check_distribution(where: str, key: str, dist) -> None:
 
 def run_episode(campaign: Campaign, grid_index: int, episode: int) -> dict:
     """One episode as a result row (metrics, not time histories); an interrupt propagates."""
-    from .experiment import run_scenario
+    return _run_chunk(campaign, [(grid_index, episode)])[0]
 
+
+def _row(campaign: Campaign, grid_index: int, episode: int, sc, values: dict, exp) -> dict:
     point = campaign.grid_points()[grid_index]
-    sc, values = campaign.episode_scenario(episode, point)
-    t0 = time.perf_counter()
-    exp = run_scenario(sc)
     row = {"grid": grid_index, "episode": episode, "seed": sc.seed, **{f"grid.{k}": _cell(v) for k, v in point.items()},
            **{f"vary.{k}": _cell(v) for k, v in values.items()}, "controller": sc.controller["name"]}
     status = exp.status
@@ -237,7 +236,7 @@ def run_episode(campaign: Campaign, grid_index: int, episode: int) -> dict:
              and np.isfinite(v).any()]
     row["adaptive_drift"] = float(max(drift)) if drift else math.nan
     row["simulated_s"] = float(res["t"][-1]) if len(res["t"]) else 0.0
-    row["wall_s"] = time.perf_counter() - t0
+    row["wall_s"] = exp.seconds
     return row
 
 
@@ -263,7 +262,13 @@ def _worker_init() -> None:
 
 
 def _run_chunk(campaign: Campaign, tasks: list[tuple[int, int]]) -> list[dict]:
-    return [run_episode(campaign, g, i) for g, i in tasks]
+    """Rows of a chunk of (grid point, episode): episodes that can share a batched loop run together."""
+    from .experiment import run_scenarios
+
+    points = campaign.grid_points()
+    drawn = [campaign.episode_scenario(i, points[g]) for g, i in tasks]
+    exps = run_scenarios([sc for sc, _ in drawn])
+    return [_row(campaign, g, i, sc, values, exp) for (g, i), (sc, values), exp in zip(tasks, drawn, exps)]
 
 
 class Store:
@@ -361,7 +366,7 @@ def _run_ray(campaign: Campaign, chunks, store: "Store", bar, workers: int, addr
             ray.shutdown()
 
 
-def run_campaign(campaign: Campaign, out: Path, *, workers: int = 1, chunk: int = 8, progress: bool = True,
+def run_campaign(campaign: Campaign, out: Path, *, workers: int = 1, chunk: int = 32, progress: bool = True,
                  backend: str = "local", address: str | None = None) -> Path:
     """Run every (grid point, episode) not yet stored in ``out``; write ``results.parquet``.
     ``backend``: "local" (worker processes here) or "ray" (an existing cluster at ``address``, or a

@@ -90,31 +90,101 @@ def run_scenario(sc: Scenario, *, record_path: Path | None = None, progress: boo
     ``status`` and ``error``; an interrupt (SIGINT/SIGTERM, taken between two steps) raises
     :class:`RunInterrupted` with the partial ``Experiment`` attached as ``.experiment``. The
     recording, if asked for, is written in every case."""
-    model = design_model(sc)
-    ctrl, reference = build_controller(sc, model)
-    plant, initial = build_plant(sc)
+    model, ctrl, reference, plant, initial, env = _prepare(sc)
     bar = None
     if progress:
         from tqdm import tqdm
 
         bar = tqdm(total=int(round(sc.duration_s / sc.physics_timestep_s)), desc=sc.name, unit="step",
                    file=sys.stderr, leave=False)
-    env = Envelope(sc.envelope["max_depth_error_m"], math.radians(sc.envelope["max_pitch_deg"]))
     t0 = time.perf_counter()
-    error, status, interrupted = "", "ok", None
+    outcome = None
     try:
-        res = run_closed_loop(plant, ctrl, sc.command, sc.duration_s, disturbances=sc.disturbance,
-                              reference=reference, initial=initial, envelope=env,
-                              progress=bar.update if bar else None)
-    except ClosedLoopDiverged as e:
-        res, error, status = e.partial, f"{e.status}: {e}", e.status  # "diverged: ...", "left-envelope: ..."
-    except RunInterrupted as e:
-        res, error, status, interrupted = e.partial, str(e), "interrupted", e
+        outcome = run_closed_loop(plant, ctrl, sc.command, sc.duration_s, disturbances=sc.disturbance,
+                                  reference=reference, initial=initial, envelope=env,
+                                  progress=bar.update if bar else None)
+    except (ClosedLoopDiverged, RunInterrupted) as e:
+        outcome = e
     finally:
         if bar is not None:
             bar.close()
         plant.close()
-    seconds = time.perf_counter() - t0
+    return _finish(sc, model, ctrl, plant, outcome, time.perf_counter() - t0, record_path)
+
+
+def run_scenarios(scenarios: list[Scenario], *, batch: bool = True,
+                  record_paths: "list[Path | None] | None" = None) -> list[Experiment]:
+    """Run many scenarios, in order (recordings where ``record_paths`` names them). With ``batch``,
+    those that can share a batched loop (the native nonlinear plant, one controller class with
+    equal settings, one timestep and duration) run together through
+    :func:`batch_loop.run_closed_loop_batch`: an episode's result is then the same whatever batch it
+    is in (tested bit for bit), and agrees with :func:`run_scenario` to rounding; the rest run one
+    at a time through :func:`run_scenario`."""
+    paths = record_paths or [None] * len(scenarios)
+    out: list[Experiment | None] = [None] * len(scenarios)
+    groups: dict[tuple, list[int]] = {}
+    for i, sc in enumerate(scenarios):
+        key = _batch_key(sc) if batch else None
+        if key is None:
+            out[i] = run_scenario(sc, record_path=paths[i])
+        else:
+            groups.setdefault(key, []).append(i)
+    for idx in groups.values():
+        for i, exp in zip(idx, _run_batch([scenarios[i] for i in idx], [paths[i] for i in idx])):
+            out[i] = exp
+    return out  # type: ignore[return-value]
+
+
+def _batch_key(sc: Scenario):
+    """What episodes of one batch must share, or None where a scenario runs alone."""
+    if sc.plant["kind"] != "nonlinear" or sc.plant["backend"] == "numpy":
+        return None
+    from ..vehicle import native
+
+    if not native.available()[0]:
+        return None
+    return (sc.controller["name"], repr(sorted(sc.controller["settings"].items())), sc.plant["fin_limit_deg"],
+            sc.physics_timestep_s, int(round(sc.duration_s / sc.physics_timestep_s)))
+
+
+def _run_batch(scenarios: list[Scenario], record_paths: list) -> list[Experiment]:
+    from .batch_loop import run_closed_loop_batch
+
+    parts = [_prepare(sc) for sc in scenarios]
+    plants = [p[3] for p in parts]
+    t0 = time.perf_counter()
+    try:
+        outcomes = run_closed_loop_batch(
+            plants, [p[1] for p in parts], [sc.command for sc in scenarios], scenarios[0].duration_s,
+            disturbances=[sc.disturbance for sc in scenarios], references=[p[2] for p in parts],
+            start_depths_m=[0.0] * len(scenarios), initials=[p[4] for p in parts], envelopes=[p[5] for p in parts])
+    finally:
+        for p in plants:
+            p.close()
+    seconds = (time.perf_counter() - t0) / len(scenarios)
+    return [_finish(sc, p[0], p[1], p[3], o, seconds, rec)
+            for sc, p, o, rec in zip(scenarios, parts, outcomes, record_paths)]
+
+
+def _prepare(sc: Scenario):
+    """(design model, controller, reference model, plant, initial state, envelope) of a scenario."""
+    model = design_model(sc)
+    ctrl, reference = build_controller(sc, model)
+    plant, initial = build_plant(sc)
+    env = Envelope(sc.envelope["max_depth_error_m"], math.radians(sc.envelope["max_pitch_deg"]))
+    return model, ctrl, reference, plant, initial, env
+
+
+def _finish(sc: Scenario, model, ctrl, plant, outcome, seconds: float, record_path: Path | None) -> Experiment:
+    """The Experiment of a run's outcome (a RunResult, or the error that stopped it with its partial
+    result); writes the recording if asked; re-raises an interrupt with the Experiment attached."""
+    error, status, interrupted = "", "ok", None
+    if isinstance(outcome, RunInterrupted):
+        res, error, status, interrupted = outcome.partial, str(outcome), "interrupted", outcome
+    elif isinstance(outcome, ClosedLoopDiverged):
+        res, error, status = outcome.partial, f"{outcome.status}: {outcome}", outcome.status
+    else:
+        res = outcome
     res.meta.update(scenario=sc.name, controller=ctrl.name, plant=sc.plant["kind"],
                     coefficients=plant.coefficients.name, design=model.source, status=status, error=error)
     rec = None

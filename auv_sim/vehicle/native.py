@@ -94,6 +94,11 @@ def library() -> ctypes.CDLL:
     lib.auv_step.restype = ctypes.c_int
     lib.auv_step.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, ctypes.c_double,
                              ctypes.c_void_p, ctypes.c_void_p]
+    lib.auv_step_batch.restype = ctypes.c_int
+    lib.auv_step_batch.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int,
+                                   ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p,
+                                   ctypes.c_char_p]
+    lib.auv_warning_size.restype = ctypes.c_int
     lib.auv_set_python_hook.argtypes = [ctypes.c_void_p]
     lib.auv_set_python_hook.restype = None
     lib.auv_last_warning.restype = ctypes.c_char_p

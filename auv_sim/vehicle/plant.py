@@ -432,10 +432,12 @@ class RemusPlant:
             if log is not None:
                 self.log_state(log[i])
 
-    def _diverged(self) -> None:
+    def _diverged(self, said: str | None = None) -> None:
+        """Raise PlantDiverged for the step that failed (``said``: MuJoCo's warning, if kept elsewhere)."""
         d, lg, nq = self.data, self._last_good, self.model.nq
         what = [w.name[10:].lower() for w in _RESET_WARNINGS if d.warning[w].number]
-        said = native.last_warning().strip() if self._lib is not None else ""
+        if said is None:
+            said = native.last_warning().strip() if self._lib is not None else ""
         reset = f" (MuJoCo reset the data: bad {', '.join(what)}{'; ' + said if said else ''})" if what else ""
         dt = self.model.opt.timestep
         raise PlantDiverged(f"non-finite state at t = {lg[0] + dt:.3f} s; last finite state at "

@@ -174,12 +174,13 @@ static int resets(const mjData* d) {
 }
 
 /* Advance n physics steps with the stern plane commanded to fin_cmd (plus the sinusoid, if set). If log is not NULL, row i
- * (stride 2 + nq + nv) receives [time, qpos, qvel, fin_cmd, fin] after step i; with the fin applied
+ * (row_stride doubles apart; a row is 3 + nq + nv wide) receives [time, qpos, qvel, fin_cmd, fin] after step i; with the fin applied
  * in that step. Stops at the first step after which MuJoCo reset the data or the state is not
  * finite, leaving the state before that step in last_good ([time, qpos, qvel]). Returns the number
  * of good steps (n when all went well). */
-int auv_step(const mjModel* m, mjData* d, int n, mjtNum fin_cmd, mjtNum* log, mjtNum* last_good) {
-  int nq = m->nq, nv = m->nv, stride = 3 + nq + nv;
+static int step_rows(const mjModel* m, mjData* d, int n, mjtNum fin_cmd, mjtNum* log, size_t row_stride,
+                     mjtNum* last_good) {
+  int nq = m->nq, nv = m->nv;
   int native = params(m) != NULL;
   last_warning[0] = 0; /* a divergence quotes only what MuJoCo said during this call */
   mjtNum dt = m->opt.timestep;
@@ -204,7 +205,7 @@ int auv_step(const mjModel* m, mjData* d, int n, mjtNum fin_cmd, mjtNum* log, mj
     for (int j = 0; j < nv && !bad; j++) bad = !isfinite(d->qvel[j]);
     if (bad) return i;
     if (log) {
-      mjtNum* row = log + (size_t)i * stride;
+      mjtNum* row = log + (size_t)i * row_stride;
       row[0] = d->time;
       memcpy(row + 1, d->qpos, sizeof(mjtNum) * nq);
       memcpy(row + 1 + nq, d->qvel, sizeof(mjtNum) * nv);
@@ -213,4 +214,34 @@ int auv_step(const mjModel* m, mjData* d, int n, mjtNum fin_cmd, mjtNum* log, mj
     }
   }
   return n;
+}
+
+/* auv_step: one vehicle, its log rows contiguous. */
+int auv_step(const mjModel* m, mjData* d, int n, mjtNum fin_cmd, mjtNum* log, mjtNum* last_good) {
+  return step_rows(m, d, n, fin_cmd, log, (size_t)(3 + m->nq + m->nv), last_good);
+}
+
+/* Many vehicles (each its own model and data, so each its own coefficients), n steps each, in one
+ * call: the batched closed loop. Vehicle b (only where active[b]) gets fin_cmd[b] and logs step i at
+ * log + (i * nb + b) * width, i.e. a log laid out [step][vehicle][width]; last_good[b] as in
+ * auv_step. done[b] receives its number of good steps. Returns the number of vehicles that
+ * stopped short (0 when all went well); MuJoCo's warning for such a vehicle is kept in
+ * warnings + b * AUV_WARNING_SIZE. The arithmetic per vehicle is auv_step's. */
+#define AUV_WARNING_SIZE 256
+int auv_warning_size(void) { return AUV_WARNING_SIZE; }
+int auv_step_batch(int nb, const mjModel* const* m, mjData* const* d, const int* active, int n,
+                   const mjtNum* fin_cmd, mjtNum* log, int width, mjtNum* const* last_good, int* done,
+                   char* warnings) {
+  int short_ = 0;
+  for (int b = 0; b < nb; b++) {
+    if (!active[b]) { done[b] = 0; continue; }
+    done[b] = step_rows(m[b], d[b], n, fin_cmd[b], log ? log + (size_t)b * width : NULL, (size_t)nb * width,
+                        last_good[b]);
+    if (done[b] < n) {
+      short_++;
+      strncpy(warnings + (size_t)b * AUV_WARNING_SIZE, last_warning, AUV_WARNING_SIZE - 1);
+      warnings[(size_t)b * AUV_WARNING_SIZE + AUV_WARNING_SIZE - 1] = 0;
+    }
+  }
+  return short_;
 }
