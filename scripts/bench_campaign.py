@@ -4,6 +4,7 @@ docs/benchmarks.md.
 
 Run: python scripts/bench_campaign.py [--controllers pid lqr mrac nn-mrac] [--episodes 1000] [--workers 1 2]
      [--backend local|ray]   (ray: a local Ray started with that many CPUs; its start-up is included)
+     [--modes batch single]  (batched episodes, and one at a time, interleaved in one run)
 """
 
 from __future__ import annotations
@@ -36,13 +37,14 @@ def main() -> None:
     ap.add_argument("--episodes", type=int, default=1000)
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--backend", choices=["local", "ray"], default="local")
+    ap.add_argument("--modes", nargs="+", choices=["batch", "single"], default=["batch"])
     args = ap.parse_args()
     from auv_sim.experiments import campaign as C
 
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
           f"{platform.python_version()}; {args.episodes} episodes x 60 s each, one BLAS thread\n")
-    print("| controller | backend | workers | wall (s) | episodes/s | statuses |")
-    print("|---|---|---:|---:|---:|---|")
+    print("| controller | backend | mode | workers | wall (s) | episodes/s | statuses |")
+    print("|---|---|---|---:|---:|---:|---|")
     with tempfile.TemporaryDirectory() as tmp:
         for ctrl in args.controllers:
             spec = Path(tmp) / f"{ctrl}.toml"
@@ -51,13 +53,16 @@ def main() -> None:
             C.run_campaign(campaign.__class__(**{**campaign.__dict__, "episodes": 4}), Path(tmp) / f"warm-{ctrl}",
                            progress=False)  # builds the library and the design cache first
             for w in args.workers:
-                t0 = time.perf_counter()
-                C.run_campaign(campaign, Path(tmp) / f"{ctrl}-{w}", workers=w, progress=False, backend=args.backend)
-                wall = time.perf_counter() - t0
-                status = C.Store(Path(tmp) / f"{ctrl}-{w}").table().column("status").to_pylist()
-                counts = ", ".join(f"{s} {status.count(s)}" for s in sorted(set(status)))
-                print(f"| {ctrl} | {args.backend} | {w} | {wall:.1f} | {args.episodes / wall:.1f} | {counts} |",
-                      flush=True)
+                for mode in args.modes:
+                    out = Path(tmp) / f"{ctrl}-{w}-{mode}"
+                    t0 = time.perf_counter()
+                    C.run_campaign(campaign, out, workers=w, progress=False, backend=args.backend,
+                                   batch=mode == "batch")
+                    wall = time.perf_counter() - t0
+                    status = C.Store(out).table().column("status").to_pylist()
+                    counts = ", ".join(f"{s} {status.count(s)}" for s in sorted(set(status)))
+                    print(f"| {ctrl} | {args.backend} | {mode} | {w} | {wall:.1f} | {args.episodes / wall:.1f} | "
+                          f"{counts} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -261,13 +261,14 @@ def _worker_init() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent takes Ctrl-C and stops the pool
 
 
-def _run_chunk(campaign: Campaign, tasks: list[tuple[int, int]]) -> list[dict]:
-    """Rows of a chunk of (grid point, episode): episodes that can share a batched loop run together."""
+def _run_chunk(campaign: Campaign, tasks: list[tuple[int, int]], batch: bool = True) -> list[dict]:
+    """Rows of a chunk of (grid point, episode): episodes that can share a batched loop run together
+    (``batch=False``: one at a time, for benchmarks)."""
     from .experiment import run_scenarios
 
     points = campaign.grid_points()
     drawn = [campaign.episode_scenario(i, points[g]) for g, i in tasks]
-    exps = run_scenarios([sc for sc, _ in drawn])
+    exps = run_scenarios([sc for sc, _ in drawn], batch=batch)
     return [_row(campaign, g, i, sc, values, exp) for (g, i), (sc, values), exp in zip(tasks, drawn, exps)]
 
 
@@ -332,7 +333,8 @@ class Store:
         return table.take(keep)
 
 
-def _run_ray(campaign: Campaign, chunks, store: "Store", bar, workers: int, address: str | None) -> None:
+def _run_ray(campaign: Campaign, chunks, store: "Store", bar, workers: int, address: str | None,
+             batch: bool = True) -> None:
     """Chunks as Ray tasks (one CPU each) on the cluster at ``address``, or on a local Ray started
     here with ``workers`` CPUs; tasks return rows, which are stored as they come."""
     try:
@@ -347,7 +349,7 @@ def _run_ray(campaign: Campaign, chunks, store: "Store", bar, workers: int, addr
     try:
         task = ray.remote(num_cpus=1)(_run_chunk)
         campaign_ref = ray.put(campaign)
-        pending = {task.remote(campaign_ref, c): c for c in chunks}
+        pending = {task.remote(campaign_ref, c, batch): c for c in chunks}
         try:
             while pending:
                 finished, _ = ray.wait(list(pending), num_returns=1, timeout=0.2)
@@ -367,7 +369,7 @@ def _run_ray(campaign: Campaign, chunks, store: "Store", bar, workers: int, addr
 
 
 def run_campaign(campaign: Campaign, out: Path, *, workers: int = 1, chunk: int = 32, progress: bool = True,
-                 backend: str = "local", address: str | None = None) -> Path:
+                 backend: str = "local", address: str | None = None, batch: bool = True) -> Path:
     """Run every (grid point, episode) not yet stored in ``out``; write ``results.parquet``.
     ``backend``: "local" (worker processes here) or "ray" (an existing cluster at ``address``, or a
     local Ray started with ``workers`` CPUs); the rows are the same either way."""
@@ -387,10 +389,10 @@ def run_campaign(campaign: Campaign, out: Path, *, workers: int = 1, chunk: int 
         bar = tqdm(total=len(todo), desc=campaign.name, unit="episode", file=sys.stderr)
     try:
         if backend == "ray":
-            _run_ray(campaign, chunks, store, bar, max(1, workers), address)
+            _run_ray(campaign, chunks, store, bar, max(1, workers), address, batch)
         elif workers <= 1:
             for c in chunks:
-                store.write_part(_run_chunk(campaign, c))
+                store.write_part(_run_chunk(campaign, c, batch))
                 if bar is not None:
                     bar.update(len(c))
                 raise_if_interrupted()
@@ -400,7 +402,7 @@ def run_campaign(campaign: Campaign, out: Path, *, workers: int = 1, chunk: int 
                 os.environ[v] = "1"  # one BLAS thread per worker: OpenBLAS threads spin
             try:
                 with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init) as pool:
-                    pending = {pool.submit(_run_chunk, campaign, c): c for c in chunks}
+                    pending = {pool.submit(_run_chunk, campaign, c, batch): c for c in chunks}
                     try:
                         while pending:
                             finished, _ = wait(pending, return_when=FIRST_COMPLETED, timeout=0.2)
