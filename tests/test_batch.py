@@ -105,7 +105,7 @@ def test_the_looped_fallback_is_each_controllers_own_step():
     from auv_sim.experiments.experiment import _prepare
 
     parts = [_prepare(sc) for sc in episodes("pid-step", 15.0, scales=SCALES[:3])]
-    ctrls = [p[1] for p in parts]
+    ctrls = [p.controller for p in parts]
     vec, looped = type(ctrls[0]).batch(ctrls), LoopedBatch(ctrls)
     vec.reset()
     looped.reset()
@@ -115,4 +115,4 @@ def test_the_looped_fallback_is_each_controllers_own_step():
         cmd = np.full(3, 2.0)
         assert np.array_equal(vec.control(k * 0.02, x, cmd), looped.control(k * 0.02, x, cmd))
     for p in parts:
-        p[3].close()
+        p.plant.close()

@@ -8,7 +8,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYERS = {"auv_sim.common": 0, "auv_sim.models": 0, "auv_sim.vehicle": 1, "controllers": 2,
-          "auv_sim.experiments": 3, "auv_sim.cli": 4, "auv_sim": 5}
+          "auv_sim.experiments": 3, "auv_sim.suite": 4, "auv_sim.cli": 4, "auv_sim": 5}
 
 
 def layer(module: str) -> int | None:

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..common.interrupts import deferred_signals, raise_if_interrupted
 from ..vehicle.batch import PlantBatch
-from .closed_loop import ClosedLoopDiverged, Envelope, LeftEnvelope, _check_log, _result, control_substeps
+from .closed_loop import ClosedLoopDiverged, Envelope, _check_log, _result, control_substeps
 from .signals import DepthCommand, Disturbances
 
 
@@ -54,6 +54,7 @@ def run_closed_loop_batch(plants, controllers, commands: list[DepthCommand], dur
     start = np.asarray(start_depths_m, dtype=float)
     max_err = np.array([e.max_depth_error_m for e in envelopes])
     max_pitch = np.array([e.max_pitch_rad for e in envelopes])
+    surface = np.array([e.surface for e in envelopes])
     quiet = [d.is_quiet() for d in disturbances]
     for p, d in zip(plants, disturbances):
         where = d.sine_where if d.sine_amplitude_deg else "none"
@@ -121,12 +122,13 @@ def run_closed_loop_batch(plants, controllers, commands: list[DepthCommand], dur
             if k == n or not active.any():
                 break
             dz, theta = truth[:, 2], truth[:, 3]
-            out = active & ((np.abs(theta) > max_pitch) | (lo - dz > max_err) | (dz - hi > max_err))
+            out = active & ((np.abs(theta) > max_pitch) | (lo - dz > max_err) | (dz - hi > max_err)
+                            | (surface & (dz + start < 0.0)))
             for b in (np.flatnonzero(out) if out.any() else ()):
                 found = _check_log(plants[b], raw[:logged[b], b], commands[b], start[b], envelopes[b])
                 if found is not None:
-                    i, message = found
-                    stop(b, LeftEnvelope(message), i + 1)
+                    i, message, kind = found
+                    stop(b, kind(message), i + 1)
             if not active.any():
                 break
             raise_if_interrupted()
@@ -138,8 +140,8 @@ def run_closed_loop_batch(plants, controllers, commands: list[DepthCommand], dur
         for b in np.flatnonzero(active):
             found = _check_log(plants[b], raw[:, b], commands[b], start[b], envelopes[b])
             if found is not None:
-                i, message = found
-                stop(b, LeftEnvelope(message), i + 1)
+                i, message, kind = found
+                stop(b, kind(message), i + 1)
     out = []
     for b in range(nb):
         rows = logged[b] if b in errors else n + 1

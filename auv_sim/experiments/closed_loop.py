@@ -37,6 +37,12 @@ class LeftEnvelope(ClosedLoopDiverged):
     status = "left-envelope"
 
 
+class Broached(LeftEnvelope):
+    """The vehicle reached the water surface (depth < 0 m, NED); the message gives the time and state."""
+
+    status = "broached"
+
+
 class RunInterrupted(KeyboardInterrupt):
     """SIGINT or SIGTERM stopped the run between two steps; ``partial`` holds every logged step."""
 
@@ -49,10 +55,12 @@ class RunInterrupted(KeyboardInterrupt):
 @dataclass(frozen=True)
 class Envelope:
     """Where a run must stay: within ``max_depth_error_m`` beyond the range of depths commanded so far
-    (the start included), and within +-``max_pitch_rad``. Defaults: 10 m and 60 deg."""
+    (the start included), within +-``max_pitch_rad``, and below the surface (NED depth >= 0; with
+    ``surface``). Defaults: 10 m and 60 deg."""
 
     max_depth_error_m: float = 10.0
     max_pitch_rad: float = math.radians(60.0)
+    surface: bool = True
 
 
 @dataclass
@@ -108,7 +116,7 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
                          _fin_moment(plant) if where == "pitch-moment" else 0.0)
     logged, j = 0, 0  # rows fully written, control steps taken
     lo = hi = 0.0  # lowest and highest depth commanded so far (relative to the start)
-    max_err, max_pitch = envelope.max_depth_error_m, envelope.max_pitch_rad
+    max_err, max_pitch, surface = envelope.max_depth_error_m, envelope.max_pitch_rad, envelope.surface
     depth_plane, advance, control, measure = plant.depth_plane, plant.stepper(raw), controller.control, disturbances.measure
     telemetry, reference_depth = controller.telemetry, controller.reference_depth
     quiet = disturbances.is_quiet()
@@ -149,7 +157,7 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
                 lo, hi = min(lo, cmd), max(hi, cmd)
                 if k == n:
                     break
-                if abs(theta) > max_pitch or lo - dz > max_err or dz - hi > max_err:
+                if abs(theta) > max_pitch or lo - dz > max_err or dz - hi > max_err or (surface and z < 0.0):
                     # a departure seen at the control rate: confirm and locate it at the physics rate
                     if _check_log(plant, raw[:logged], command, start_depth_m, envelope) is not None:
                         break
@@ -162,11 +170,11 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
                     progress(m)
             bad = _check_log(plant, raw[:logged], command, start_depth_m, envelope)
             if bad is not None:
-                i, message = bad
+                i, message, kind = bad
                 logged = i + 1
-                raise LeftEnvelope(message)
+                raise kind(message)
     except LeftEnvelope as e:
-        raise LeftEnvelope(str(e), result(logged, False, str(e))) from None
+        raise type(e)(str(e), result(logged, False, str(e))) from None
     except (PlantDiverged, ClosedLoopDiverged, FloatingPointError) as e:
         raise ClosedLoopDiverged(str(e), result(logged, False, str(e))) from e
     except KeyboardInterrupt as e:
@@ -177,7 +185,8 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
 
 
 def _check_log(plant, raw, command: DepthCommand, start_depth_m: float, env: Envelope):
-    """(first row index, message) where the run left its envelope or went non-finite, else None."""
+    """(first row index, message, LeftEnvelope or Broached) where the run left its envelope, else None;
+    raises ClosedLoopDiverged where it went non-finite first."""
     s = plant.signals(raw)
     cmd = command.at(s["t"])
     lo = np.minimum.accumulate(np.minimum(cmd, 0.0))
@@ -185,7 +194,8 @@ def _check_log(plant, raw, command: DepthCommand, start_depth_m: float, env: Env
     dz = s["z"] - start_depth_m
     beyond = np.maximum(lo - dz, dz - hi)
     finite = np.isfinite(dz) & np.isfinite(s["theta"]) & np.isfinite(s["w"]) & np.isfinite(s["q"]) & np.isfinite(s["u"])
-    bad = ~finite | (np.abs(s["theta"]) > env.max_pitch_rad) | (beyond > env.max_depth_error_m)
+    broached = s["z"] < 0.0 if env.surface else np.zeros(len(dz), dtype=bool)
+    bad = ~finite | broached | (np.abs(s["theta"]) > env.max_pitch_rad) | (beyond > env.max_depth_error_m)
     if not bad.any():
         return None
     i = int(np.argmax(bad))
@@ -193,10 +203,13 @@ def _check_log(plant, raw, command: DepthCommand, start_depth_m: float, env: Env
              f"u {s['u'][i]:.2f} m/s, fin {math.degrees(s['fin'][i]):.1f} deg")
     if not finite[i]:
         raise ClosedLoopDiverged(f"non-finite state at {where}")
+    if broached[i]:
+        return i, (f"broached the surface ({-dz[i]:.2f} m above the start depth of {start_depth_m:g} m) at "
+                   f"{where}"), Broached
     if abs(s["theta"][i]) > env.max_pitch_rad:
-        return i, f"pitch beyond +-{math.degrees(env.max_pitch_rad):g} deg at {where}"
+        return i, f"pitch beyond +-{math.degrees(env.max_pitch_rad):g} deg at {where}", LeftEnvelope
     return i, (f"{beyond[i]:.1f} m beyond the commanded depths ({lo[i]:g} to {hi[i]:g} m from the start; "
-               f"limit {env.max_depth_error_m:g} m) at {where}")
+               f"limit {env.max_depth_error_m:g} m) at {where}"), LeftEnvelope
 
 
 def _result(plant, raw, u_log, ref_log, tele, n_sub, command, reference, dt, start_depth_m, fin_limit_rad,

@@ -49,11 +49,14 @@ def build_plant(sc: Scenario):
 
         return LinearPlant(linear.from_coefficients(cs), timestep_s=sc.physics_timestep_s, fin=fin), {}
     from ..vehicle.plant import RemusPlant
+    from ..vehicle.heading import design as heading_design
     from ..vehicle.trim import level_trim
 
     backend = None if sc.plant["backend"] == "auto" else sc.plant["backend"]
     plant = RemusPlant(cs, timestep_s=sc.physics_timestep_s, fin=fin,
                        current_ned_mps=sc.disturbance.current_ned_mps, backend=backend)
+    if sc.plant["heading_hold"]:
+        plant.set_heading_hold(heading_design(cs))
     initial = {}
     if sc.plant["start"] == "trim":
         t = level_trim(cs)
@@ -90,7 +93,8 @@ def run_scenario(sc: Scenario, *, record_path: Path | None = None, progress: boo
     ``status`` and ``error``; an interrupt (SIGINT/SIGTERM, taken between two steps) raises
     :class:`RunInterrupted` with the partial ``Experiment`` attached as ``.experiment``. The
     recording, if asked for, is written in every case."""
-    model, ctrl, reference, plant, initial, env = _prepare(sc)
+    p = _prepare(sc)
+    model, ctrl, reference, plant, initial, env = p.model, p.controller, p.reference, p.plant, p.initial, p.envelope
     bar = None
     if progress:
         from tqdm import tqdm
@@ -101,7 +105,7 @@ def run_scenario(sc: Scenario, *, record_path: Path | None = None, progress: boo
     outcome = None
     try:
         outcome = run_closed_loop(plant, ctrl, sc.command, sc.duration_s, disturbances=sc.disturbance,
-                                  reference=reference, initial=initial, envelope=env,
+                                  reference=reference, initial=initial, envelope=env, start_depth_m=p.start_depth_m,
                                   progress=bar.update if bar else None)
     except (ClosedLoopDiverged, RunInterrupted) as e:
         outcome = e
@@ -151,28 +155,41 @@ def _run_batch(scenarios: list[Scenario], record_paths: list) -> list[Experiment
     from .batch_loop import run_closed_loop_batch
 
     parts = [_prepare(sc) for sc in scenarios]
-    plants = [p[3] for p in parts]
+    plants = [p.plant for p in parts]
     t0 = time.perf_counter()
     try:
         outcomes = run_closed_loop_batch(
-            plants, [p[1] for p in parts], [sc.command for sc in scenarios], scenarios[0].duration_s,
-            disturbances=[sc.disturbance for sc in scenarios], references=[p[2] for p in parts],
-            start_depths_m=[0.0] * len(scenarios), initials=[p[4] for p in parts], envelopes=[p[5] for p in parts])
+            plants, [p.controller for p in parts], [sc.command for sc in scenarios], scenarios[0].duration_s,
+            disturbances=[sc.disturbance for sc in scenarios], references=[p.reference for p in parts],
+            start_depths_m=[p.start_depth_m for p in parts], initials=[p.initial for p in parts],
+            envelopes=[p.envelope for p in parts])
     finally:
         for p in plants:
             p.close()
     seconds = (time.perf_counter() - t0) / len(scenarios)
-    return [_finish(sc, p[0], p[1], p[3], o, seconds, rec)
+    return [_finish(sc, p.model, p.controller, p.plant, o, seconds, rec)
             for sc, p, o, rec in zip(scenarios, parts, outcomes, record_paths)]
 
 
-def _prepare(sc: Scenario):
-    """(design model, controller, reference model, plant, initial state, envelope) of a scenario."""
+@dataclass
+class Prepared:
+    """Everything a scenario's closed loop needs, built from the scenario."""
+
+    model: linear.LinearModel
+    controller: object
+    reference: object
+    plant: object
+    initial: dict
+    envelope: Envelope
+    start_depth_m: float
+
+
+def _prepare(sc: Scenario) -> Prepared:
     model = design_model(sc)
     ctrl, reference = build_controller(sc, model)
     plant, initial = build_plant(sc)
     env = Envelope(sc.envelope["max_depth_error_m"], math.radians(sc.envelope["max_pitch_deg"]))
-    return model, ctrl, reference, plant, initial, env
+    return Prepared(model, ctrl, reference, plant, initial, env, float(sc.plant["start_depth_m"]))
 
 
 def _finish(sc: Scenario, model, ctrl, plant, outcome, seconds: float, record_path: Path | None) -> Experiment:

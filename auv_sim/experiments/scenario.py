@@ -26,7 +26,7 @@ SCHEMA: dict[str, dict[str, Any]] = {
     "scenario": {"name": None, "description": "", "duration_s": 40.0, "physics_timestep_s": 0.01, "seed": 0},
     "plant": {"kind": "nonlinear", "coefficients": "prestero-appb", "scale": {}, "overrides": {}, "start": "trim",
               "design": "auto", "fin_time_constant_s": 0.1, "fin_rate_limit_deg_s": None,
-              "fin_limit_deg": None, "backend": "auto"},
+              "fin_limit_deg": None, "backend": "auto", "heading_hold": True, "start_depth_m": 15.0},
     "controller": {"name": "mrac", "settings": {}},
     "command": {"kind": "step", "size_m": 2.0, "time_s": 0.0, "rate_m_s": 0.2, "steps": []},
     "disturbance": {"sine_amplitude_deg": 0.0, "sine_frequency_rad_s": 0.4, "sine_where": "fin",
@@ -116,6 +116,11 @@ class _Checker:
             self.fail(table, key, "must be a positive number", v)
         return self.number(table, key, v, hi=hi)
 
+    def boolean(self, table, key, v):
+        if not isinstance(v, bool):
+            self.fail(table, key, "must be true or false", v)
+        return v
+
     def string(self, table, key, v):
         if not isinstance(v, str):
             self.fail(table, key, "must be a string", v)
@@ -179,6 +184,8 @@ def parse(doc: Mapping[str, Any], path: Path | None = None) -> Scenario:
     c.table("plant", "scale", pl["scale"], "number")
     c.table("plant", "overrides", pl["overrides"], "number")
     c.number("plant", "fin_time_constant_s", pl["fin_time_constant_s"], lo=0)
+    c.boolean("plant", "heading_hold", pl["heading_hold"])
+    c.number("plant", "start_depth_m", pl["start_depth_m"], lo=0)
     if pl["fin_rate_limit_deg_s"] is not None:
         c.positive("plant", "fin_rate_limit_deg_s", pl["fin_rate_limit_deg_s"])
     if pl["fin_limit_deg"] is not None:

@@ -30,6 +30,7 @@ from ..common.interrupts import deferred_signals
 from . import native, passive
 from .actuator import FinActuator, FinConfig
 from .coefficients import CoefficientSet, resolve
+from .heading import HeadingGains, wrap_pi
 from .hydrodynamics import Effects, Hydrodynamics, cross
 
 MODEL_PATH = Path(models.__file__).with_name("remus100.xml")  # models/ installs as auv_sim.models
@@ -149,7 +150,7 @@ class RemusPlant:
         if not (timestep_s > 0 and math.isfinite(timestep_s)):
             raise ValueError(f"timestep_s must be positive, got {timestep_s!r}")
         self.backend = _choose_backend(backend)
-        self.coefficients = cs = resolve(coefficients)
+        cs = resolve(coefficients)
         self.hydro = Hydrodynamics(cs, effects)
         self.effects = effects
         self.model = m = build_model(model_path, timestep_s=timestep_s, integrator=integrator,
@@ -160,7 +161,6 @@ class RemusPlant:
         if self.backend == "native" and (m.nv != 6 or m.nq != 7):
             raise ValueError(f"the native backend needs a single free joint (nq = 7, nv = 6); this model has "
                              f"nq = {m.nq}, nv = {m.nv}: use backend='numpy'")
-        self._apply_inertial(cs, effects)
         self.data = d = mujoco.MjData(m)
         ud = d.userdata
         cfg = fin if fin is not None else FinConfig(limit_rad=cs.fin_limit_rad)
@@ -171,25 +171,11 @@ class RemusPlant:
         self.current_ned_mps = current_ned_mps
         # extra body-frame [X Y Z K M N] (N, N*m), e.g. a pitch moment: a view into mjData.userdata
         self.disturbance_body = ud[native.U_DIST:native.U_DIST + 6]
-        self._r_cb = np.array([cs["x_b"], cs["y_b"], cs["z_b"]])
-        self._buoyancy = cs["B"] if effects.restoring else 0.0
         self._ma_full = np.zeros((m.nv, m.nv))
         self._mfull = np.zeros((m.nv, m.nv))
         self._bias = np.zeros(m.nv)
-        # With only the free joint, M_gen = T^T M_b T for the constant body-frame matrix M_b (T =
-        # diag(R^T, I) maps qvel to body velocity), so (M_RB + M_A)^-1 needs no solve per call:
-        # M_A (M_RB + M_A)^-1 in generalised coordinates is T^T [M_A (M_b + M_A)^-1] T.
         self._free_only = m.nv == 6
-        gain = np.zeros((6, 6))
-        if self._free_only:
-            mujoco.mj_forward(m, d)  # identity attitude: M_gen = M_b (no callback yet)
-            mujoco.mj_fullM(m, d, self._mfull)
-            gain = self._ma_gain = self.hydro.M_A @ np.linalg.inv(self._mfull + self.hydro.M_A)
-        adr = int(m.numeric_adr[m.numeric(native.NUMERIC).id])
-        params = native.pack_parameters(
-            self.hydro, backend=native.BACKEND_NATIVE if self.backend == "native" else native.BACKEND_PYTHON,
-            body=self._body, dof=self._dof0, buoyancy_n=self._buoyancy, r_cb=self._r_cb, ma_gain=gain)
-        m.numeric_data[adr:adr + params.size] = params
+        self.set_coefficients(cs)
         self._lib = native.library() if native.available()[0] else None
         self._addr = (m._address, d._address)
         self._last_good = np.zeros(1 + m.nq + m.nv)
@@ -200,6 +186,37 @@ class RemusPlant:
         self.reset()
 
     # -- set-up ---------------------------------------------------------------------------
+    def set_coefficients(self, coefficients: "str | Path | CoefficientSet") -> None:
+        """Give the vehicle another coefficient set (same kind and pair structure) in place: mass,
+        inertia, gravity and the parameter block the native callback reads. Takes effect at the
+        next step; the state is kept (call :meth:`reset` to start again)."""
+        cs = resolve(coefficients)
+        hydro = Hydrodynamics(cs, self.effects)
+        m = self.model
+        if getattr(self, "hydro", None) is not None and native.parameter_size(hydro) != native.parameter_size(self.hydro):
+            raise ValueError(f"coefficient set {cs.name!r} has another structure than {self.coefficients.name!r}; "
+                             "build a new plant for it")
+        self.coefficients, self.hydro = cs, hydro
+        self._apply_inertial(cs, self.effects)
+        self._r_cb = np.array([cs["x_b"], cs["y_b"], cs["z_b"]])
+        self._buoyancy = cs["B"] if self.effects.restoring else 0.0
+        # With only the free joint, M_gen = T^T M_b T for the constant body-frame matrix M_b (T =
+        # diag(R^T, I) maps qvel to body velocity), so (M_RB + M_A)^-1 needs no solve per call:
+        # M_A (M_RB + M_A)^-1 in generalised coordinates is T^T [M_A (M_b + M_A)^-1] T.
+        gain = np.zeros((6, 6))
+        if self._free_only:
+            probe = mujoco.MjData(m)  # identity attitude: M_gen = M_b (only the stages M needs: no callback)
+            mujoco.mj_kinematics(m, probe)
+            mujoco.mj_comPos(m, probe)
+            mujoco.mj_crb(m, probe)
+            mujoco.mj_fullM(m, probe, self._mfull)
+            gain = self._ma_gain = hydro.M_A @ np.linalg.inv(self._mfull + hydro.M_A)
+        adr = int(m.numeric_adr[m.numeric(native.NUMERIC).id])
+        params = native.pack_parameters(
+            hydro, backend=native.BACKEND_NATIVE if self.backend == "native" else native.BACKEND_PYTHON,
+            body=self._body, dof=self._dof0, buoyancy_n=self._buoyancy, r_cb=self._r_cb, ma_gain=gain)
+        m.numeric_data[adr:adr + params.size] = params
+
     def _apply_inertial(self, cs: CoefficientSet, effects: Effects) -> None:
         """Mass, CG and CG inertia from the coefficient set (inertia given about the CB)."""
         m, b = self.model, self._body
@@ -260,6 +277,42 @@ class RemusPlant:
         ud[native.U_SINE_AMP], ud[native.U_SINE_FREQ] = amplitude_rad, frequency_rad_s
         ud[native.U_SINE_WHERE], ud[native.U_SINE_MOMENT] = native.SINE_WHERE[where], moment_per_rad
 
+    def set_heading_hold(self, gains: "HeadingGains | None") -> None:
+        """Hold heading with the rudder (auv_sim.vehicle.heading; the loop runs at every physics
+        step, in the stepping loop), or, with None, leave the rudder at zero."""
+        ud = self.data.userdata
+        if gains is None:
+            ud[native.U_HDG_ON] = 0.0
+            ud[native.U_RUDDER] = 0.0
+            return
+        ud[native.U_HDG_ON], ud[native.U_HDG_REF] = 1.0, gains.heading_ref_rad
+        ud[native.U_HDG_KV], ud[native.U_HDG_KR] = gains.k_v, gains.k_r
+        ud[native.U_HDG_KPSI], ud[native.U_HDG_KI] = gains.k_psi, gains.k_i
+        ud[native.U_RUDDER_LIMIT] = gains.rudder_limit_rad
+        ud[native.U_HDG_INT] = 0.0
+
+    @property
+    def heading_hold(self) -> bool:
+        return bool(self.data.userdata[native.U_HDG_ON])
+
+    def _heading_update(self, dt: float) -> None:
+        """remus_native.c's heading_update, the same arithmetic (for the Python stepping loop)."""
+        ud, d = self.data.userdata, self.data
+        w, x, y, z = (float(v) for v in d.qpos[self._qpos0 + 3:self._qpos0 + 7])
+        psi = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        e = wrap_pi(psi - float(ud[native.U_HDG_REF]))
+        vx, vy, vz = (float(v) for v in d.qvel[self._dof0:self._dof0 + 3])
+        v = 2.0 * (x * y - w * z) * vx + (1.0 - 2.0 * (x * x + z * z)) * vy + 2.0 * (y * z + w * x) * vz
+        r = float(d.qvel[self._dof0 + 5])
+        lim = float(ud[native.U_RUDDER_LIMIT])
+        ki, integral = float(ud[native.U_HDG_KI]), float(ud[native.U_HDG_INT])
+        cmd = -(float(ud[native.U_HDG_KV]) * v + float(ud[native.U_HDG_KR]) * r + float(ud[native.U_HDG_KPSI]) * e
+                + ki * integral)
+        sat = -lim if cmd < -lim else (lim if cmd > lim else cmd)
+        if sat == cmd or (-ki * e) * cmd < 0:
+            ud[native.U_HDG_INT] = integral + e * dt
+        ud[native.U_RUDDER] = sat
+
     def _sine_command(self, fin_cmd_rad: float) -> float:
         """The sinusoid at the current time, as remus_native.c applies it (for the Python loop)."""
         ud = self.data.userdata
@@ -280,6 +333,9 @@ class RemusPlant:
         inputs = self.data.userdata.copy()
         mujoco.mj_resetData(self.model, self.data)
         self.data.userdata[:] = inputs  # inputs and fin settings survive a reset; the fin state is reset below
+        if self.heading_hold:
+            self.data.userdata[native.U_HDG_INT] = 0.0
+            self.data.userdata[native.U_RUDDER] = 0.0
         self.fin.reset(fin_rad)
         self.set_state(np.array([x_m, 0.0, depth_m]), euler_to_quat(phi_rad, theta_rad, 0.0),
                        np.array([u, 0.0, w_mps]), np.array([0.0, q_rad_s, 0.0]))
@@ -425,6 +481,8 @@ class RemusPlant:
             lg[0], lg[1:1 + nq], lg[1 + nq:] = d.time, d.qpos, d.qvel
             before = [w.number for w in warnings_]
             self.fin.update(self._sine_command(fin_cmd_rad), dt)
+            if d.userdata[native.U_HDG_ON]:
+                self._heading_update(dt)
             mujoco.mj_step(m, d)
             self._raise_callback_error()
             if [w.number for w in warnings_] != before or not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):

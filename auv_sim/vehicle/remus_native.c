@@ -13,6 +13,7 @@
 #include <mujoco/mujoco.h>
 
 #define AUV_MAGIC 20261213.0
+#define AUV_PI 3.14159265358979323846 /* math.pi's double */
 #define AUV_LAYOUT 1.0
 
 /* numeric header, then blocks at the offsets the header gives (doubles) */
@@ -23,7 +24,8 @@ enum {
 /* mjData.userdata */
 enum {
   U_FIN, U_FIN_CMD, U_RUDDER, U_CURRENT, U_DIST = U_CURRENT + 3, U_FIN_LIMIT = U_DIST + 6, U_FIN_TAU,
-  U_FIN_RATE, U_SINE_AMP, U_SINE_FREQ, U_SINE_WHERE, U_SINE_MOMENT, U_COUNT
+  U_FIN_RATE, U_SINE_AMP, U_SINE_FREQ, U_SINE_WHERE, U_SINE_MOMENT,
+  U_HDG_ON, U_HDG_REF, U_HDG_KV, U_HDG_KR, U_HDG_KPSI, U_HDG_KI, U_HDG_INT, U_RUDDER_LIMIT, U_COUNT
 };
 /* U_SINE_WHERE: 0 none, 1 added to the fin command, 2 as the pitch moment that much fin gives */
 #define NFEAT_FIXED 9 /* nu|nu| (6) + u^2 ds + u^2 dr + 1 */
@@ -168,6 +170,29 @@ static void fin_update(mjtNum* u, mjtNum cmd, mjtNum dt) {
   u[U_FIN_CMD] = cmd;
 }
 
+/* The heading hold (auv_sim/vehicle/heading.py designs it; HeadingHold.update is the same in Python):
+ * over one physics step the rudder is held at -(k_v v + k_r r + k_psi e + k_i int e), e = psi - psi_ref
+ * wrapped to (-pi, pi], v the body-frame sway and r the yaw rate at the step's start, saturated at
+ * the rudder limit; the integral grows by e dt unless the rudder saturates and e would push it further. */
+static void heading_update(const mjModel* m, mjData* d, mjtNum* u, int q0, int v0, mjtNum dt) {
+  const mjtNum* qt = d->qpos + q0 + 3;
+  mjtNum w = qt[0], x = qt[1], y = qt[2], z = qt[3];
+  mjtNum psi = atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z));
+  mjtNum e = psi - u[U_HDG_REF];
+  while (e > AUV_PI) e -= 2.0 * AUV_PI;
+  while (e <= -AUV_PI) e += 2.0 * AUV_PI;
+  const mjtNum* vw = d->qvel + v0;
+  /* body sway = second column of R (body to world) dotted with the world velocity */
+  mjtNum v = 2.0 * (x * y - w * z) * vw[0] + (1.0 - 2.0 * (x * x + z * z)) * vw[1] + 2.0 * (y * z + w * x) * vw[2];
+  mjtNum r = d->qvel[v0 + 5];
+  mjtNum lim = u[U_RUDDER_LIMIT];
+  mjtNum cmd = -(u[U_HDG_KV] * v + u[U_HDG_KR] * r + u[U_HDG_KPSI] * e + u[U_HDG_KI] * u[U_HDG_INT]);
+  mjtNum sat = cmd < -lim ? -lim : (cmd > lim ? lim : cmd);
+  if (sat == cmd || (-u[U_HDG_KI] * e) * cmd < 0) u[U_HDG_INT] += e * dt;
+  u[U_RUDDER] = sat;
+  (void)m;
+}
+
 static int resets(const mjData* d) {
   return d->warning[mjWARN_BADQPOS].number + d->warning[mjWARN_BADQVEL].number +
          d->warning[mjWARN_BADQACC].number;
@@ -181,7 +206,8 @@ static int resets(const mjData* d) {
 static int step_rows(const mjModel* m, mjData* d, int n, mjtNum fin_cmd, mjtNum* log, size_t row_stride,
                      mjtNum* last_good) {
   int nq = m->nq, nv = m->nv;
-  int native = params(m) != NULL;
+  const mjtNum* pr = params(m);
+  int native = pr != NULL;
   last_warning[0] = 0; /* a divergence quotes only what MuJoCo said during this call */
   mjtNum dt = m->opt.timestep;
   for (int i = 0; i < n; i++) {
@@ -198,6 +224,7 @@ static int step_rows(const mjModel* m, mjData* d, int n, mjtNum fin_cmd, mjtNum*
         else u[U_DIST + 4] = u[U_SINE_MOMENT] * s;
       }
       fin_update(u, cmd, dt);
+      if (u[U_HDG_ON] != 0) heading_update(m, d, u, m->jnt_qposadr[0], (int)pr[H_DOF], dt);
     }
     mj_step(m, d);
     int bad = resets(d) != before;

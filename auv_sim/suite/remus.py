@@ -1,0 +1,253 @@
+"""The ``remus`` domain: REMUS 100 depth control as dm_control tasks.
+
+Physics is the project's plant itself (:class:`auv_sim.vehicle.plant.RemusPlant`, built by the same
+``build_plant`` as ``auv-sim run``, so the same model, hydrodynamics, fin actuator and heading hold)
+wrapped as a ``dm_control.mujoco.Physics``: the Physics and the plant share one MjData, and a
+physics step is the plant's native step. Each task is a shipped scenario's plant, start and
+command (mrac-step's: prestero-appb with neutral ballast, level trim at 15 m, heading hold on)
+plus what the task draws per episode from its random state.
+
+Tasks (control step 0.02 s over two 0.01 s physics steps):
+
+==================== ======== ===================================================================
+task                 limit    episode
+==================== ======== ===================================================================
+depth_step           40 s     the paper's 2 m step at t = 10 s (the scenario ``mrac-step``)
+depth_sequence       120 s    depth commands held 20 s each, from 0 m, each a step of 0.5-3 m up
+                              or down, within 0-8 m below the start
+depth_step_uncertain 40 s     depth_step with the hydrodynamic coefficients scaled by U(0.7, 1.3)
+sine_disturbance     60 s     depth_step plus the paper's sinusoid on the stern plane: 3.5 deg at
+                              0.4 rad/s
+current              60 s     depth_step in a constant current: horizontal, 0-0.5 m/s in a random
+                              direction, plus a vertical part of U(-0.05, 0.05) m/s
+==================== ======== ===================================================================
+
+An episode ends early, with discount 0, where the plant diverges, the vehicle broaches (reaches
+the surface) or pitches beyond 60 deg.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+
+import numpy as np
+from dm_control import mujoco
+from dm_control.mujoco import wrapper
+from dm_control.rl import control
+from dm_control.suite import base
+from dm_control.utils import containers, rewards
+from dm_env import specs
+
+from ..experiments.experiment import build_plant
+from ..experiments.scenario import Scenario, load, plant_coefficients
+from ..experiments.signals import DepthCommand
+from ..vehicle.linear import depth_plane_derivatives
+from ..vehicle.plant import PlantDiverged
+
+CONTROL_TIMESTEP_S = 0.02
+BASE_SCENARIO = "mrac-step"
+MAX_PITCH_RAD = math.radians(60.0)
+# reward: depth error within +-0.1 m scores 1, falling to 0.1 at 2 m beyond; fin effort costs up to 20 %
+DEPTH_BOUNDS_M, DEPTH_MARGIN_M = 0.1, 2.0
+
+SUITE = containers.TaggedTasks()
+
+
+class Physics(mujoco.Physics):
+    """A RemusPlant as a dm_control Physics (one MjData shared by both). ``step`` is the plant's native
+    step with the held stern-plane command; ``reset`` keeps the plant's inputs (fin settings, heading
+    hold, current, sinusoid). ``history`` holds every raw plant row since the last reset."""
+
+    @classmethod
+    def from_plant(cls, plant, initial: dict, start_depth_m: float) -> "Physics":
+        physics = cls.__new__(cls)
+        physics.plant, physics.initial, physics.start_depth_m = plant, dict(initial), start_depth_m
+        physics.failure = ""
+        physics._fin_cmd = 0.0
+        physics._rows = []
+        physics.__init__(wrapper.MjData(plant.data))
+        return physics
+
+    def set_control(self, control_value) -> None:
+        self._fin_cmd = float(np.asarray(control_value, dtype=float).reshape(-1)[0])
+
+    def reset(self, keyframe_id=None) -> None:
+        self.plant.reset(depth_m=self.start_depth_m, **self.initial)
+        self.failure = ""
+        self._fin_cmd = 0.0
+        row = np.empty((1, self.plant.LOG_WIDTH))
+        self.plant.log_state(row[0])
+        self._rows = [row]
+
+    def after_reset(self) -> None:
+        self.plant.forward()
+
+    def step(self, nstep: int = 1) -> None:
+        if self.failure:
+            return  # the episode is over; the environment resets on its next step
+        log = np.empty((nstep, self.plant.LOG_WIDTH))
+        try:
+            self.plant.advance(self._fin_cmd, nstep, log)
+        except PlantDiverged as e:
+            self.failure = f"diverged: {e}"
+            last = self.plant._last_good  # back to the last finite state, so observations stay finite
+            nq = self.plant.model.nq
+            self.data.qpos[:], self.data.qvel[:] = last[1:1 + nq], last[1 + nq:]
+            self.data.time = last[0]
+            self.plant.forward()
+            return
+        self._rows.append(log)
+
+    def raw_row(self) -> np.ndarray:
+        """The plant's current raw row: [time, qpos, qvel, fin command, fin]."""
+        row = np.empty(self.plant.LOG_WIDTH)
+        self.plant.log_state(row)
+        return row
+
+    def history(self) -> dict[str, np.ndarray]:
+        """Named signals (RemusPlant.signals) at the physics rate since the last reset."""
+        return self.plant.signals(np.concatenate(self._rows))
+
+
+class DepthTask(base.Task):
+    """Track a depth command with the stern plane; the scenario gives plant, start and command."""
+
+    def __init__(self, scenario: Scenario, *, random=None):
+        super().__init__(random=random)
+        self.scenario = scenario
+        self.nominal = plant_coefficients(scenario.plant)
+        self.command: DepthCommand = scenario.command
+        self.fin_limit_rad = self.nominal.fin_limit_rad if not scenario.plant["fin_limit_deg"] else \
+            math.radians(scenario.plant["fin_limit_deg"])
+
+    # -- per-episode draws (overridden by the tasks that draw) ---------------------------------
+    def draw(self, physics: Physics) -> None:
+        """Choose this episode's command and plant changes from ``self.random``."""
+
+    def initialize_episode(self, physics: Physics) -> None:
+        physics.plant.set_coefficients(self.nominal)
+        physics.plant.current_ned_mps = self.scenario.disturbance.current_ned_mps
+        self.command = self.scenario.command
+        self.draw(physics)
+        d = self.scenario.disturbance
+        where = d.sine_where if d.sine_amplitude_deg else "none"
+        moment = depth_plane_derivatives(physics.plant.coefficients)["M_ds"] if where == "pitch-moment" else 0.0
+        physics.plant.set_sine_input(math.radians(d.sine_amplitude_deg), d.sine_frequency_rad_s, where, moment)
+        physics.reset()
+        super().initialize_episode(physics)
+
+    def action_spec(self, physics: Physics) -> specs.BoundedArray:
+        lim = self.fin_limit_rad
+        return specs.BoundedArray((1,), np.float64, [-lim], [lim], name="stern_plane_rad")
+
+    def before_step(self, action, physics: Physics) -> None:
+        action = np.asarray(action, dtype=float).reshape(-1)
+        if action.shape != (1,) or not np.isfinite(action).all():
+            raise ValueError(f"remus: the action is one finite stern-plane angle (rad), got {action!r}")
+        physics.set_control(action)
+
+    def get_observation(self, physics: Physics) -> collections.OrderedDict:
+        row = physics.raw_row()
+        w, q, z, theta = physics.plant.depth_plane(row)
+        s = physics.plant.signals(row[None, :])
+        depth = z - physics.start_depth_m
+        cmd = float(self.command(float(row[0])))
+        obs = collections.OrderedDict()
+        obs["depth_error_m"] = np.array(cmd - depth)
+        obs["depth_m"] = np.array(depth)
+        obs["depth_command_m"] = np.array(cmd)
+        obs["pitch_rad"] = np.array(theta)
+        obs["w_mps"] = np.array(w)
+        obs["q_rad_s"] = np.array(q)
+        obs["u_mps"] = np.array(float(s["u"][0]))
+        obs["fin_rad"] = np.array(float(row[-1]))
+        obs["roll_rad"] = np.array(float(s["phi"][0]))
+        obs["heading_rad"] = np.array(float(s["psi"][0]))
+        return obs
+
+    def get_reward(self, physics: Physics) -> float:
+        if physics.failure:
+            return 0.0
+        obs = self.get_observation(physics)
+        track = rewards.tolerance(float(obs["depth_error_m"]), bounds=(-DEPTH_BOUNDS_M, DEPTH_BOUNDS_M),
+                                  margin=DEPTH_MARGIN_M, value_at_margin=0.1, sigmoid="gaussian")
+        effort = rewards.tolerance(float(obs["fin_rad"]) / self.fin_limit_rad, margin=1.0, value_at_margin=0.0,
+                                   sigmoid="quadratic")
+        return float(track * (4.0 + effort) / 5.0)
+
+    def get_termination(self, physics: Physics):
+        if not physics.failure:
+            row = physics.raw_row()
+            _, _, z, theta = physics.plant.depth_plane(row)
+            if z < 0.0:
+                physics.failure = f"broached: reached the surface at t = {row[0]:.2f} s"
+            elif abs(theta) > MAX_PITCH_RAD:
+                physics.failure = f"left-envelope: pitch {math.degrees(theta):.1f} deg at t = {row[0]:.2f} s"
+        return 0.0 if physics.failure else None
+
+
+class DepthSequence(DepthTask):
+    def draw(self, physics):
+        depth, steps = 0.0, []
+        for k in range(1, 6):
+            size = self.random.uniform(0.5, 3.0) * self.random.choice((-1.0, 1.0))
+            depth = float(min(max(depth + size, 0.0), 8.0))
+            steps.append((20.0 * k - 10.0, depth))
+        self.command = DepthCommand(kind="sequence", steps=tuple(steps))
+
+
+class UncertainDepthStep(DepthTask):
+    def draw(self, physics):
+        self.scale = float(self.random.uniform(0.7, 1.3))
+        physics.plant.set_coefficients(self.nominal.scaled("hydrodynamic", self.scale))
+
+
+class CurrentDepthStep(DepthTask):
+    def draw(self, physics):
+        speed, heading = self.random.uniform(0.0, 0.5), self.random.uniform(-math.pi, math.pi)
+        vertical = self.random.uniform(-0.05, 0.05)
+        physics.plant.current_ned_mps = (speed * math.cos(heading), speed * math.sin(heading), vertical)
+
+
+def make(task_cls, scenario: Scenario, time_limit_s: float, random=None, environment_kwargs=None):
+    """A control.Environment of a task on a fresh plant built from ``scenario``."""
+    plant, initial = build_plant(scenario)
+    physics = Physics.from_plant(plant, initial, float(scenario.plant["start_depth_m"]))
+    kwargs = {"time_limit": time_limit_s, "control_timestep": CONTROL_TIMESTEP_S, **(environment_kwargs or {})}
+    return control.Environment(physics, task_cls(scenario, random=random), **kwargs)
+
+
+def _base(duration_s: float, **changes) -> Scenario:
+    return load(BASE_SCENARIO).with_changes(scenario={"duration_s": duration_s}, **changes)
+
+
+@SUITE.add("benchmarking")
+def depth_step(random=None, environment_kwargs=None):
+    """The paper's 2 m step at t = 10 s (the scenario mrac-step), 40 s."""
+    return make(DepthTask, _base(40.0), 40.0, random, environment_kwargs)
+
+
+@SUITE.add("benchmarking")
+def depth_sequence(random=None, environment_kwargs=None):
+    """Five random steps, 20 s apart, within 0-8 m below the start, 120 s."""
+    return make(DepthSequence, _base(120.0), 120.0, random, environment_kwargs)
+
+
+@SUITE.add("benchmarking")
+def depth_step_uncertain(random=None, environment_kwargs=None):
+    """depth_step with the hydrodynamic coefficients scaled by U(0.7, 1.3) per episode."""
+    return make(UncertainDepthStep, _base(40.0), 40.0, random, environment_kwargs)
+
+
+@SUITE.add("benchmarking")
+def sine_disturbance(random=None, environment_kwargs=None):
+    """depth_step plus the paper's 3.5 deg, 0.4 rad/s sinusoid on the stern plane, 60 s."""
+    sc = _base(60.0, disturbance={"sine_amplitude_deg": 3.5, "sine_frequency_rad_s": 0.4, "sine_where": "fin"})
+    return make(DepthTask, sc, 60.0, random, environment_kwargs)
+
+
+@SUITE.add("benchmarking")
+def current(random=None, environment_kwargs=None):
+    """depth_step in a constant current drawn per episode, 60 s."""
+    return make(CurrentDepthStep, _base(60.0), 60.0, random, environment_kwargs)

@@ -1,0 +1,178 @@
+"""The dm_control suite (auv_sim.suite), tested in dm_control's own style for every task: specs
+conformed to, finite observations that share no memory, rewards in [0, 1], episodes that end at the
+time limit (or with discount 0 on a broach or a divergence), determinism under a seed; dm_env's
+conformance mixin; and MRAC through the environment against ``auv-sim run``."""
+
+import math
+
+import numpy as np
+import pytest
+from absl.testing import absltest
+from dm_env import StepType, test_utils
+
+from auv_sim import suite
+from auv_sim.common.errors import InputError
+from auv_sim.experiments import metrics
+from auv_sim.experiments.experiment import run_scenario
+from auv_sim.experiments.scenario import load
+from auv_sim.suite import remus
+
+TASKS = [task for _, task in suite.ALL_TASKS]
+LIMITS_S = {"depth_step": 40.0, "depth_sequence": 120.0, "depth_step_uncertain": 40.0,
+            "sine_disturbance": 60.0, "current": 60.0}
+DRAWING = ("depth_sequence", "depth_step_uncertain", "current")
+
+
+def random_actions(env, seed: int):
+    spec = env.action_spec()
+    rng = np.random.default_rng(seed)
+    while True:
+        yield rng.uniform(spec.minimum, spec.maximum)
+
+
+def test_all_tasks_are_listed():
+    assert set(suite.ALL_TASKS) == {("remus", t) for t in LIMITS_S}
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_task_conforms_to_its_specs(task):
+    """Observations, rewards and discounts against the specs for 300 random steps; rewards in [0, 1]."""
+    env = suite.load("remus", task, task_kwargs={"random": 1})
+    obs_spec, act_spec = env.observation_spec(), env.action_spec()
+    assert act_spec.shape == (1,) and act_spec.maximum[0] == pytest.approx(math.radians(13.6), rel=1e-3)
+    ts = env.reset()
+    actions = random_actions(env, 1)
+    for _ in range(300):
+        for key, spec in obs_spec.items():
+            spec.validate(ts.observation[key])
+            assert np.isfinite(ts.observation[key]).all(), key
+        if not ts.first():
+            assert 0.0 <= ts.reward <= 1.0 and ts.discount in (0.0, 1.0)
+        if ts.last():
+            break
+        ts = env.step(next(actions))
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_observation_arrays_do_not_share_memory(task):
+    env = suite.load("remus", task, task_kwargs={"random": 0})
+    first = env.reset().observation
+    second = env.step(np.zeros(1)).observation
+    for key in first:
+        assert not np.shares_memory(first[key], second[key]), key
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_episode_ends_at_the_time_limit(task):
+    """A held-level fin (MRAC would do better, but the point is the clock): the LAST step comes
+    after time_limit / 0.02 s steps with discount 1, and the next step starts a new episode."""
+    env = suite.load("remus", task, task_kwargs={"random": 0})
+    policy = suite.controller_policy(env, "lqr")
+    ts, steps = env.reset(), 0
+    while not ts.last():
+        ts = env.step(policy(ts))
+        steps += 1
+    assert steps == round(LIMITS_S[task] / 0.02) and ts.discount == 1.0
+    assert env.physics.time() == pytest.approx(LIMITS_S[task])
+    assert env.step(np.zeros(1)).step_type is StepType.FIRST
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_one_seed_one_trajectory(task):
+    """Two environments with one seed under the same random actions give identical trajectories
+    (over two episodes, so the draws of the second one are checked too); another seed gives another
+    trajectory where the task draws anything."""
+    def trajectory(seed):
+        env = suite.load("remus", task, task_kwargs={"random": seed})
+        actions, out = random_actions(env, 7), []
+        for _ in range(2):
+            ts = env.reset()
+            for _ in range(600):  # 12 s: past the first command change at 10 s
+                out.append(np.concatenate([np.ravel(v) for v in ts.observation.values()]))
+                ts = env.step(next(actions))
+        return np.array(out)
+
+    a, b = trajectory(3), trajectory(3)
+    np.testing.assert_array_equal(a, b)
+    if task in DRAWING:
+        assert not np.array_equal(a, trajectory(4))
+
+
+def test_mrac_through_the_environment_is_auv_sim_run():
+    """MRAC as a policy on depth_step, against run_scenario of mrac-step (what `auv-sim run` runs):
+    the same trajectory at every physics step, so the same metrics. Fails if the environment's
+    observations, command timing, fin or heading hold differ from the closed loop's."""
+    env = suite.load("remus", "depth_step")
+    policy = suite.controller_policy(env, "mrac")
+    ts = env.reset()
+    while not ts.last():
+        ts = env.step(policy(ts))
+    h = env.physics.history()
+    exp = run_scenario(load("mrac-step"))
+    r = exp.result
+    np.testing.assert_array_equal(h["z"] - 15.0, r["z"])
+    np.testing.assert_array_equal(h["fin"], r["fin"])
+    np.testing.assert_array_equal(h["psi"], r["psi"])
+    sc = env.task.scenario
+    m = metrics.compute(h["t"], h["z"] - 15.0, sc.command.at(h["t"]), r["depth_ref"], h["fin"], r.fin_limit_rad,
+                        h["theta"], step_time_s=sc.command.step_time_s, step_m=sc.command.final_m,
+                        fin_cmd=h["fin_cmd"])
+    assert m.as_dict() == exp.metrics.as_dict()
+
+
+def test_a_broach_ends_the_episode_with_discount_zero():
+    """Full rise (delta_s < 0 pitches the bow up) from 15 m: the vehicle reaches the surface or pitches
+    past 60 deg well before the limit; the episode ends there with discount 0 and finite observations."""
+    env = suite.load("remus", "depth_step")
+    lim = env.action_spec().minimum
+    ts, steps = env.reset(), 0
+    while not ts.last():
+        ts = env.step(lim)
+        steps += 1
+    assert steps < 2000 and ts.discount == 0.0
+    assert env.physics.failure.startswith(("broached", "left-envelope"))
+    assert all(np.isfinite(v).all() for v in ts.observation.values())
+
+
+def test_a_divergence_ends_the_episode_cleanly():
+    """A 1e5 m/s current makes MuJoCo reset the data on the first step: the episode ends with
+    discount 0 and the last finite state as its observation, the message naming the divergence."""
+    sc = remus._base(40.0, disturbance={"current_ned_mps": [0.0, 1e5, 0.0]})
+    env = remus.make(remus.DepthTask, sc, 40.0)
+    env.reset()
+    ts = env.step(np.zeros(1))
+    assert ts.last() and ts.discount == 0.0
+    assert env.physics.failure.startswith("diverged: non-finite state")
+    assert all(np.isfinite(v).all() for v in ts.observation.values())
+
+
+def test_bad_names_and_actions_are_refused_by_name():
+    with pytest.raises(InputError, match="unknown domain 'cheetah'; known: remus"):
+        suite.load("cheetah", "run")
+    with pytest.raises(InputError, match="domain 'remus' has no task 'swim'; known: depth_step"):
+        suite.load("remus", "swim")
+    env = suite.load("remus", "depth_step")
+    with pytest.raises(InputError, match="runs at 20 Hz; this environment's control step is 0.02 s"):
+        suite.controller_policy(env, "pid", {"rate_hz": 20.0})
+    env.reset()
+    with pytest.raises(ValueError, match="one finite stern-plane angle"):
+        env.step(np.array([math.nan]))
+
+
+def _conformance_case(task):
+    class Conformance(test_utils.EnvironmentTestMixin, absltest.TestCase):
+        """dm_env's own conformance tests; the long sequence runs into a broach (full rise)."""
+
+        def make_object_under_test(self):
+            return suite.load("remus", task, task_kwargs={"random": 0})
+
+        def make_action_sequence(self):
+            for _ in range(2500):
+                yield self.environment.action_spec().minimum
+
+    Conformance.__name__ = Conformance.__qualname__ = f"TestDmEnvConformance_{task}"
+    return Conformance
+
+
+for _task in TASKS:
+    globals()[f"TestDmEnvConformance_{_task}"] = _conformance_case(_task)
