@@ -17,6 +17,10 @@ from ..vehicle.linear import zoh, zoh_response
 from ..vehicle.plant import PlantDiverged
 from .signals import DepthCommand, Disturbances
 
+# Where runs start unless told otherwise (m below the surface, NED): within the 10-20 m the evaluation
+# issue asked for, deep enough that a 2 m step and its overshoot stay well clear of the surface.
+DEFAULT_START_DEPTH_M = 15.0
+
 SIGNALS = ("t", "x", "y", "z", "phi", "theta", "psi", "u", "w", "q", "fin_cmd", "fin", "controller_cmd",
            "depth_cmd", "depth_ref", "ctrl_ref")
 
@@ -92,7 +96,7 @@ def control_substeps(period_s: float, dt: float) -> int:
 
 def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float, *,
                     disturbances: Disturbances = Disturbances(), reference=None,
-                    start_depth_m: float = 0.0, initial: dict | None = None,
+                    start_depth_m: float = DEFAULT_START_DEPTH_M, initial: dict | None = None,
                     envelope: Envelope = Envelope(), progress=None) -> RunResult:
     """Run ``controller`` on ``plant`` for ``duration_s`` (s) from ``plant.reset(depth_m=start_depth_m,
     **initial)``. ``reference`` (a ReferenceModel) gives the depth_ref signal used by the metrics.

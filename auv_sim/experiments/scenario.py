@@ -12,6 +12,7 @@ from ..common.errors import InputError
 from ..common.tomldata import is_plain_name, read_named
 from ..vehicle.coefficients import FIN_LIMIT_RANGE_DEG, CoefficientError, resolve
 from ..vehicle.linear import from_coefficients
+from .closed_loop import DEFAULT_START_DEPTH_M
 from .signals import WHERE, DepthCommand, Disturbances
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
@@ -26,7 +27,7 @@ SCHEMA: dict[str, dict[str, Any]] = {
     "scenario": {"name": None, "description": "", "duration_s": 40.0, "physics_timestep_s": 0.01, "seed": 0},
     "plant": {"kind": "nonlinear", "coefficients": "prestero-appb", "scale": {}, "overrides": {}, "start": "trim",
               "design": "auto", "fin_time_constant_s": 0.1, "fin_rate_limit_deg_s": None,
-              "fin_limit_deg": None, "backend": "auto", "heading_hold": True, "start_depth_m": 15.0},
+              "fin_limit_deg": None, "backend": "auto", "heading_hold": True, "start_depth_m": DEFAULT_START_DEPTH_M},
     "controller": {"name": "mrac", "settings": {}},
     "command": {"kind": "step", "size_m": 2.0, "time_s": 0.0, "rate_m_s": 0.2, "steps": []},
     "disturbance": {"sine_amplitude_deg": 0.0, "sine_frequency_rad_s": 0.4, "sine_where": "fin",

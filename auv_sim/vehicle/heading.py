@@ -3,11 +3,18 @@ runs stay in the vertical plane. Prestero's propeller torque K_prop rolls the ve
 and the roll couples into yaw: without a rudder loop the heading wanders (measured: -117 deg by
 60 s, full circles in 300 s) and the depth-plane results with it.
 
-Model (linear about straight flight at U; Prestero 2001, eq. 4.1 form for sway and yaw), states
-[v (m/s), r (rad/s), psi (rad)], input the rudder delta_r (rad):
-    (m - Y_vdot) v_dot + (m x_g - Y_rdot) r_dot = Y_uv U v + (Y_ur U - m U) r + Y_uudr U^2 delta_r
-    (m x_g - N_vdot) v_dot + (I_zz - N_rdot) r_dot = N_uv U v + (N_ur U - m x_g U) r + N_uudr U^2 delta_r
-    psi_dot = r
+Model (linear about straight flight at U; Prestero 2001 eqs. 3.x in Fossen's form, the
+propeller off): the lateral states [v (m/s), p (rad/s), r (rad/s), phi (rad), psi (rad)], input the
+rudder delta_r (rad), from the rigid-body equations with the CG offset (x_g, z_g) and the combined
+hydrodynamic coefficients at u = U (quadratic drag has no slope at zero):
+    (m - Y_vdot) v_dot - m z_g p_dot + (m x_g - Y_rdot) r_dot = Y_uv U v + (Y_ur - m) U r + (W - B) phi
+                                                               + Y_uudr U^2 delta_r
+    -m z_g v_dot + (I_xx - K_pdot) p_dot = m z_g U r - (z_g W - z_b B) phi
+    (m x_g - N_vdot) v_dot + (I_zz - N_rdot) r_dot = N_uv U v + (N_ur - m x_g) U r - (x_g W - x_b B) phi
+                                                     + N_uudr U^2 delta_r
+    phi_dot = p, psi_dot = r
+The autopilot is designed on its sway-yaw part ([v, r, psi], roll left out: :func:`yaw_plane`)
+and checked on the whole lateral model (:func:`closed_loop_poles`).
 Design: LQR on [v, r, psi, integral psi] by Bryson's rule (each weight 1 / its largest acceptable
 value squared): heading error ``max_error_deg``, its integral ``max_error_deg`` x ``integral_time_s``,
 rudder the fin limit. The integral removes the steady heading error the roll moment leaves.
@@ -37,14 +44,34 @@ class HeadingGains:
     heading_ref_rad: float = 0.0
 
 
+def lateral(cs: CoefficientSet, *, restoring: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) of the lateral model above, states [v, p, r, phi, psi], input delta_r."""
+    u, m, xg, zg = cs["U"], cs["m"], cs["x_g"], cs["z_g"]
+    mass = np.eye(5)
+    mass[:3, :3] = [[m - cs["Y_vdot"], -m * zg, m * xg - cs["Y_rdot"]],
+                    [-m * zg, cs["I_xx"] - cs["K_pdot"], 0.0],
+                    [m * xg - cs["N_vdot"], 0.0, cs["I_zz"] - cs["N_rdot"]]]
+    f = np.zeros((5, 5))
+    f[0, [0, 2]] = cs["Y_uv"] * u, (cs["Y_ur"] - m) * u
+    f[1, 2] = m * zg * u
+    f[2, [0, 2]] = cs["N_uv"] * u, (cs["N_ur"] - m * xg) * u
+    if restoring:  # weight and buoyancy, rolled by phi (Fossen 2011, eq. 4.6)
+        f[0, 3] = cs["W"] - cs["B"]
+        f[1, 3] = -(zg * cs["W"] - cs["z_b"] * cs["B"])
+        f[2, 3] = -(xg * cs["W"] - cs["x_b"] * cs["B"])
+    f[3, 1] = f[4, 2] = 1.0
+    g = np.array([[cs["Y_uudr"] * u**2], [0.0], [cs["N_uudr"] * u**2], [0.0], [0.0]])
+    return np.linalg.solve(mass, f), np.linalg.solve(mass, g)
+
+
 def yaw_plane(cs: CoefficientSet) -> tuple[np.ndarray, np.ndarray]:
-    """(A, B) of the horizontal-plane model above, states [v, r, psi], input delta_r."""
+    """(A, B) of the sway-yaw part, states [v, r, psi]: the lateral model without roll."""
     u, m, xg = cs["U"], cs["m"], cs["x_g"]
     mass = np.array([[m - cs["Y_vdot"], m * xg - cs["Y_rdot"], 0.0],
                      [m * xg - cs["N_vdot"], cs["I_zz"] - cs["N_rdot"], 0.0],
                      [0.0, 0.0, 1.0]])
-    f = np.array([[cs["Y_uv"] * u, cs["Y_ur"] * u - m * u, 0.0],
-                  [cs["N_uv"] * u, cs["N_ur"] * u - m * xg * u, 0.0],
+    f = np.array([[cs["Y_uv"] * u, (cs["Y_ur"] - m) * u, 0.0],
+                  [cs["N_uv"] * u, (cs["N_ur"] - m * xg) * u, 0.0],
                   [0.0, 1.0, 0.0]])
     g = np.array([[cs["Y_uudr"] * u**2], [cs["N_uudr"] * u**2], [0.0]])
     return np.linalg.solve(mass, f), np.linalg.solve(mass, g)
@@ -72,13 +99,14 @@ def design(cs: CoefficientSet, *, max_error_deg: float = 1.0, integral_time_s: f
 
 
 def closed_loop_poles(cs: CoefficientSet, gains: HeadingGains) -> np.ndarray:
-    """Eigenvalues of the designed loop on the linear yaw-plane model (stable by construction)."""
-    a3, b3 = yaw_plane(cs)
-    a = np.zeros((4, 4))
-    a[:3, :3] = a3
-    a[3, 2] = 1.0
-    b = np.vstack((b3, [[0.0]]))
-    k = np.array([[gains.k_v, gains.k_r, gains.k_psi, gains.k_i]])
+    """Eigenvalues of the autopilot (feeding back v, r, psi and its integral) on the whole lateral
+    model, roll included: the check that leaving roll out of the design was safe."""
+    a5, b5 = lateral(cs)
+    a = np.zeros((6, 6))
+    a[:5, :5] = a5
+    a[5, 4] = 1.0
+    b = np.vstack((b5, [[0.0]]))
+    k = np.array([[gains.k_v, 0.0, gains.k_r, 0.0, gains.k_psi, gains.k_i]])
     return np.linalg.eigvals(a - b @ k)
 
 
