@@ -22,6 +22,7 @@ B (u_sat - u), so it does not ask for what the fin could not give), and an adapt
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -29,7 +30,7 @@ import numpy as np
 
 from .reference_loop import ReferenceLoop, ReferenceLoopBatch
 from .reference_model import reference_settings
-from .base import (Controller, ControllerBatch, DEFAULT_RATE_HZ, as_matrix, check_choice, check_nonnegative,
+from .base import (Controller, ControllerBatch, DEFAULT_RATE_HZ, SettingsError, as_matrix, check_choice, check_nonnegative,
                    check_positive, matvec, require_positive_definite, rowdot)
 
 
@@ -46,12 +47,24 @@ class MRACSettings:
     projection: float | None = None      # |K - K(0)| <= projection * max(|K(0)|, 0.01), per entry
     sigma: float = 0.0                   # sigma-modification
     e_mod: float = 0.0                   # e-modification
+    variant: str = "bounded"             # "bounded" (the default remedy) or "landau" (the law before it); see below
+    normalise: float | None = None       # normalised law: rates / (1 + normalise |phi|^2); bounded 1, landau 0
+    regressor: str | None = None         # "deviation": K_x (x - [0 0 u_m 0]) (bounded); "state": K_x x + K_u u_m (landau)
+    bounds: str | None = None            # "design": K_x kept in the box of controllers/gain_bounds.py (bounded); "none"
+    bounds_decay_per_s: float = 0.05     # the decay rate that box keeps for the frozen loop on the design model
     dead_zone: float = 0.0               # no adaptation while |y_e| <= dead_zone
     saturation: str = "none"             # "none", "freeze" or "hedge"
     actuator_hedge: bool = True          # hedge the modelled fin lag (see module docstring)
     actuator_tau_s: float = 0.1          # that lag (the plant's default, FinConfig)
     bias_gain: float = 0.0               # adaptive bias k_b (0: off)
     reference: dict = field(default_factory=dict)
+
+
+# What each variant sets where the settings leave it out (docs/controllers.md, "Drift"):
+VARIANTS = {
+    "bounded": {"regressor": "deviation", "normalise": 1.0, "bounds": "design"},
+    "landau": {"regressor": "state", "normalise": 0.0, "bounds": "none"},
+}
 
 
 class MRAC(Controller):
@@ -61,11 +74,16 @@ class MRAC(Controller):
     def __init__(self, model, settings=None):
         super().__init__(model, settings)
         st = self.settings
+        check_choice(self.name, "variant", st.variant, tuple(VARIANTS))
+        chosen = {k: (v if getattr(st, k) is None else getattr(st, k)) for k, v in VARIANTS[st.variant].items()}
+        self.settings = st = dataclasses.replace(st, **chosen)
         check_choice(self.name, "law", st.law, ("integral", "paper"))
         check_choice(self.name, "saturation", st.saturation, ("none", "freeze", "hedge"))
+        check_choice(self.name, "regressor", st.regressor, ("state", "deviation"))
+        check_choice(self.name, "bounds", st.bounds, ("none", "design"))
         if st.law == "integral":
             check_positive(self.name, beta=st.beta)
-        check_nonnegative(self.name, beta_p=st.beta_p, sigma=st.sigma, e_mod=st.e_mod,
+        check_nonnegative(self.name, beta_p=st.beta_p, sigma=st.sigma, e_mod=st.e_mod, normalise=st.normalise,
                           dead_zone=st.dead_zone, bias_gain=st.bias_gain)
         if st.projection is not None:
             check_positive(self.name, projection=st.projection)
@@ -76,6 +94,15 @@ class MRAC(Controller):
         self.loop = ReferenceLoop(self.name, model, reference_settings(self.name, st.reference), st.q,
                                   self.fin_limit_rad, self.period_s, st.actuator_tau_s)
         self.ref, self.P, self.Kx0, self.Ku0 = self.loop.ref, self.loop.P, self.loop.Kx0, self.loop.Ku0
+        self.gain_box = None
+        if st.bounds == "design":
+            check_nonnegative(self.name, bounds_decay_per_s=st.bounds_decay_per_s)
+            from .gain_bounds import design_box
+
+            try:
+                self.gain_box = design_box(model.A, model.B[:, 0], self.Kx0, st.actuator_tau_s, st.bounds_decay_per_s)
+            except ValueError as e:
+                raise SettingsError(f"{self.name}: bounds = \"design\": {e}") from None
         self.reset()
 
     def reset(self) -> None:
@@ -98,6 +125,9 @@ class MRAC(Controller):
         dkx = -y_e * (self.alpha @ x)
         dku = -st.beta * y_e * u_m
         dkb = -st.bias_gain * y_e
+        if st.normalise:
+            n = 1.0 + st.normalise * (float(x @ x) + u_m * u_m)
+            dkx, dku, dkb = dkx / n, dku / n, dkb / n
         leak = st.sigma + st.e_mod * abs(y_e)
         if leak:
             dkx = dkx - leak * self.Kx_i
@@ -117,6 +147,8 @@ class MRAC(Controller):
         st, T = self.settings, self.period_s
         u_m = depth_cmd_m
         y_e = self.y_e = self.loop.output_error(x)
+        if st.regressor == "deviation":
+            return self._step_deviation(x, u_m, y_e)
         adapt = abs(y_e) > st.dead_zone and not (st.saturation == "freeze" and self.saturated)
         if st.law == "integral" and adapt:
             dkx, dku, dkb = self.adaptation_rates(x, u_m, y_e)
@@ -139,6 +171,46 @@ class MRAC(Controller):
                 ku = ku - st.beta * y_e * u_m
         self._last = (kx, ku)
         u = float(kx @ x + ku * u_m + self.kb)
+        u_sat = min(max(u, -self.fin_limit_rad), self.fin_limit_rad)
+        self.saturated = u_sat != u
+        self.loop.advance(u_m, u, u_sat, hedge_saturation=st.saturation == "hedge", hedge_lag=st.actuator_hedge)
+        return u
+
+    def _step_deviation(self, x, u_m, y_e):
+        """u = K_x (x - x_c) + k_b with x_c = [0, 0, u_m, 0], the equilibrium the command asks for:
+        the regressor vanishes there, so nothing adapts once the vehicle holds the command (the
+        state form's K_x[2] and K_u are driven apart by z ~ u_m, a direction no plant of the family
+        needs: z is a pure integrator, so K_x[2] + K_u = 0 for all of them)."""
+        st, T = self.settings, self.period_s
+        phi = x.copy()
+        phi[2] -= u_m
+        adapt = abs(y_e) > st.dead_zone and not (st.saturation == "freeze" and self.saturated)
+        if st.law == "integral" and adapt:
+            dkx = -y_e * (self.alpha @ phi)
+            dkb = -st.bias_gain * y_e
+            if st.normalise:
+                n = 1.0 + st.normalise * float(phi @ phi)
+                dkx, dkb = dkx / n, dkb / n
+            leak = st.sigma + st.e_mod * abs(y_e)
+            if leak:
+                dkx = dkx - leak * self.Kx_i
+                dkb = dkb - leak * self.kb
+            self.Kx_i = self.Kx_i + T * dkx
+            self.kb += T * dkb
+            if st.projection is not None:
+                bx = st.projection * np.maximum(np.abs(self.Kx0), 0.01)
+                self.Kx_i = np.clip(self.Kx_i, -bx, bx)
+                self.kb = min(max(self.kb, -self.fin_limit_rad), self.fin_limit_rad)
+            if self.gain_box is not None:
+                self.Kx_i = np.clip(self.Kx_i, -self.gain_box, self.gain_box)
+                self.kb = min(max(self.kb, -self.fin_limit_rad), self.fin_limit_rad)
+        kx = self.Kx0 + self.Kx_i
+        if adapt:
+            kx = kx - y_e * (self.alpha_p @ phi)
+            if st.law == "paper":
+                kx = kx - y_e * (self.alpha @ phi)
+        self._last = (kx, -float(kx[2]))
+        u = float(kx @ phi + self.kb)
         u_sat = min(max(u, -self.fin_limit_rad), self.fin_limit_rad)
         self.saturated = u_sat != u
         self.loop.advance(u_m, u, u_sat, hedge_saturation=st.saturation == "hedge", hedge_lag=st.actuator_hedge)
@@ -170,6 +242,7 @@ class MRACBatch(ControllerBatch):
         if st.projection is not None:
             self.bx = st.projection * np.maximum(np.abs(self.Kx0), 0.01)
             self.bu = st.projection * np.maximum(np.abs(self.Ku0), 0.01)
+        self.box = self.stack("gain_box") if controllers[0].gain_box is not None else None
         self.reset()
 
     def reset(self):
@@ -187,10 +260,15 @@ class MRACBatch(ControllerBatch):
         adapt = np.abs(y_e) > st.dead_zone
         if st.saturation == "freeze":
             adapt &= ~self.saturated
+        if st.regressor == "deviation":
+            return self._control_deviation(x, u_m, y_e, adapt)
         if st.law == "integral":
             dkx = -y_e[:, None] * matvec(self.alpha, x)
             dku = -st.beta * y_e * u_m
             dkb = -st.bias_gain * y_e
+            if st.normalise:
+                n = 1.0 + st.normalise * (rowdot(x, x) + u_m * u_m)
+                dkx, dku, dkb = dkx / n[:, None], dku / n, dkb / n
             leak = st.sigma + st.e_mod * np.abs(y_e)
             dkx = dkx - leak[:, None] * self.Kx_i
             dku = dku - leak * self.Ku_i
@@ -213,6 +291,41 @@ class MRACBatch(ControllerBatch):
             ku = np.where(adapt, ku - st.beta * y_e * u_m, ku)
         self.kx, self.ku = kx, ku
         u = rowdot(kx, x) + ku * u_m + self.kb
+        u_sat = self.clip(u)
+        self.saturated = u_sat != u
+        self.loop.advance(u_m, u, u_sat, hedge_saturation=st.saturation == "hedge", hedge_lag=st.actuator_hedge)
+        return u_sat
+
+    def _control_deviation(self, x, u_m, y_e, adapt):
+        """:meth:`MRAC._step_deviation` over the batch."""
+        st, T = self.st, self.period_s
+        phi = x.copy()
+        phi[:, 2] -= u_m
+        if st.law == "integral":
+            dkx = -y_e[:, None] * matvec(self.alpha, phi)
+            dkb = -st.bias_gain * y_e
+            if st.normalise:
+                n = 1.0 + st.normalise * rowdot(phi, phi)
+                dkx, dkb = dkx / n[:, None], dkb / n
+            leak = st.sigma + st.e_mod * np.abs(y_e)
+            dkx = dkx - leak[:, None] * self.Kx_i
+            dkb = dkb - leak * self.kb
+            kx_i, kb = self.Kx_i + T * dkx, self.kb + T * dkb
+            if st.projection is not None:
+                kx_i = np.clip(kx_i, -self.bx, self.bx)
+                kb = np.minimum(np.maximum(kb, -self.lim), self.lim)
+            if self.box is not None:
+                kx_i = np.clip(kx_i, -self.box, self.box)
+                kb = np.minimum(np.maximum(kb, -self.lim), self.lim)
+            self.Kx_i = np.where(adapt[:, None], kx_i, self.Kx_i)
+            self.kb = np.where(adapt, kb, self.kb)
+        kx = self.Kx0 + self.Kx_i
+        a = adapt[:, None]
+        kx = np.where(a, kx - y_e[:, None] * matvec(self.alpha_p, phi), kx)
+        if st.law == "paper":
+            kx = np.where(a, kx - y_e[:, None] * matvec(self.alpha, phi), kx)
+        self.kx, self.ku = kx, -kx[:, 2]
+        u = rowdot(kx, phi) + self.kb
         u_sat = self.clip(u)
         self.saturated = u_sat != u
         self.loop.advance(u_m, u, u_sat, hedge_saturation=st.saturation == "hedge", hedge_lag=st.actuator_hedge)

@@ -62,6 +62,7 @@ class NNMRACSettings:
     gamma: float = 1.0            # online adaptation gain Gamma (scalar x identity)
     q: object = 1.0               # Q of P A_m + A_m^T P = -Q
     projection: float | None = 0.5   # bound on |w - w(0)| (2-norm) of the output layer (None: off)
+    normalise: float = 1.0        # normalised online law: dw/dt / (1 + normalise |h|^2) (0: eq. 26 as printed)
     saturation: str = "none"      # "none", "freeze" (no online adaptation while the fin saturates;
                                   # measured to lock up with trained weights on the nonlinear plant)
                                   # or "hedge" (the reference model is hedged by the saturation, as in MRAC)
@@ -82,6 +83,8 @@ class NNMRAC(Controller):
         check_choice(self.name, "inputs", st.inputs, tuple(INPUTS))
         check_choice(self.name, "saturation", st.saturation, ("none", "freeze", "hedge"))
         check_positive(self.name, gamma=st.gamma, hidden=st.hidden)
+        if isinstance(st.normalise, bool) or not st.normalise >= 0:
+            raise SettingsError(f"{self.name}: setting 'normalise' must be >= 0, got {st.normalise!r}")
         if st.projection is not None:
             check_positive(self.name, projection=st.projection)
         self.loop = ReferenceLoop(self.name, model, reference_settings(self.name, st.reference), st.q,
@@ -128,7 +131,10 @@ class NNMRAC(Controller):
         self.y_e = y_e = self.loop.output_error(x)
         h = self.hidden_output(features(x, self.loop.x_m[2], u_m, self.n_in))
         if self.online and not (st.saturation == "freeze" and self.saturated):
-            self.w = self.w + T * self.weight_rate(h, y_e)
+            rate = self.weight_rate(h, y_e)
+            if st.normalise:
+                rate = rate / (1.0 + st.normalise * float(h @ h))
+            self.w = self.w + T * rate
             if st.projection is not None:
                 dw = self.w - self.w0
                 n = math.sqrt(dw @ dw)
@@ -184,7 +190,10 @@ class NNMRACBatch(ControllerBatch):
         h = np.ones((self.n, self.W1.shape[1] + 1))
         h[:, :-1] = np.tanh(matvec(self.W1, xi) + self.b1) - self.tanh_b1
         if self.online:
-            w = self.w + T * (-st.gamma * h * y_e[:, None])
+            rate = -st.gamma * h * y_e[:, None]
+            if st.normalise:
+                rate = rate / (1.0 + st.normalise * rowdot(h, h))[:, None]
+            w = self.w + T * rate
             if st.projection is not None:
                 dw = w - self.w0
                 norm = np.sqrt(rowdot(dw, dw))

@@ -40,8 +40,9 @@ def test_adaptation_beats_fixed_gains_on_plus_30_percent():
 
 def test_mrac_integral_law_decreases_lyapunov_function_on_matched_plant():
     """Continuous time, matched uncertainty (A_p = A + B dK, B_p = B): V = e'Pe + ~K a^-1 ~K' + ~k_u^2/b
-    must be non-increasing with dV/dt = -e'Qe. A flipped sign in the law makes V grow."""
-    c = make_controller("mrac", NOMINAL, {"alpha": 2.0, "beta": 2.0})
+    must be non-increasing with dV/dt = -e'Qe. A flipped sign in the law makes V grow. (The Landau law
+    as it stands, variant "landau": the bounded default's normalisation trades this V for others.)"""
+    c = make_controller("mrac", NOMINAL, {"alpha": 2.0, "beta": 2.0, "variant": "landau"})
     dk = np.array([0.3, -0.2, 0.05, 0.4])
     a_p = NOMINAL.A + NOMINAL.B @ dk[None, :]
     b = NOMINAL.B[:, 0]
@@ -163,7 +164,9 @@ def test_paper_law_variant_runs_and_differs():
 def test_papers_printed_reference_model_is_available_but_not_followable():
     from auv_sim.experiments.closed_loop import ClosedLoopDiverged
 
-    c = make_controller("mrac", NOMINAL, {"reference": {"source": "paper-printed"}})
+    with pytest.raises(SettingsError, match=r"bounds = \"design\": the loop with the ideal gains K\(0\) does not decay"):
+        make_controller("mrac", NOMINAL, {"reference": {"source": "paper-printed"}})  # no box to bound it in
+    c = make_controller("mrac", NOMINAL, {"reference": {"source": "paper-printed"}, "variant": "landau"})
     assert c.ref.erzberger_residuals[0] > 400
     with pytest.raises(ClosedLoopDiverged, match="pitch beyond"):
         run_closed_loop(LinearPlant(NOMINAL), c, DepthCommand(), 20.0)

@@ -228,13 +228,13 @@ def _row(campaign: Campaign, grid_index: int, episode: int, sc, values: dict, ex
     for k, v in (m.as_dict() if m is not None else {}).items():
         row[k] = float(v)
     res = exp.result
-    row.update(_fin_chatter(res["t"], res["fin_cmd"]))
-    window = res["t"] >= sc.command.step_time_s - 1e-9
-    err = res["depth_cmd"][window] - res["z"][window]
-    row["rms_cmd_error_m"] = float(np.sqrt(np.mean(err**2))) if err.size else math.nan
-    drift = [np.nanmax(np.abs(v)) for k, v in res.telemetry.items() if k in ("gain_change_norm", "weight_change_norm")
-             and np.isfinite(v).any()]
-    row["adaptive_drift"] = float(max(drift)) if drift else math.nan
+    if m is None:  # a run that stopped early: what can still be said of it
+        from .experiment import drift_history
+        from .metrics import fin_chatter
+
+        row["fin_reversals_per_s"], row["rms_fin_rate_deg_s"] = fin_chatter(res["t"], res["fin_cmd"])
+        drift = drift_history(res.telemetry)
+        row["max_gain_drift"] = float(np.nanmax(drift)) if drift is not None and np.isfinite(drift).any() else math.nan
     row["simulated_s"] = float(res["t"][-1]) if len(res["t"]) else 0.0
     row["wall_s"] = exp.seconds
     return row
@@ -242,17 +242,6 @@ def _row(campaign: Campaign, grid_index: int, episode: int, sc, values: dict, ex
 
 def _cell(v):
     return v if isinstance(v, (int, float, str, bool)) else json.dumps(v)
-
-
-def _fin_chatter(t: np.ndarray, fin_cmd: np.ndarray) -> dict:
-    """Direction reversals of the commanded fin per second, and its RMS rate (deg/s)."""
-    if len(t) < 3:
-        return {"fin_reversals_per_s": math.nan, "rms_fin_rate_deg_s": math.nan}
-    rate = np.diff(fin_cmd) / np.diff(t)
-    s = np.sign(rate[np.abs(rate) > 1e-9])
-    reversals = int(np.count_nonzero(np.diff(s))) if s.size > 1 else 0
-    return {"fin_reversals_per_s": reversals / float(t[-1] - t[0]),
-            "rms_fin_rate_deg_s": math.degrees(float(np.sqrt(np.mean(rate**2))))}
 
 
 def _worker_init() -> None:

@@ -213,12 +213,21 @@ def _finish(sc: Scenario, model, ctrl, plant, outcome, seconds: float, record_pa
     if status == "ok":
         m = metrics.compute(res["t"], res["z"], res["depth_cmd"], res["depth_ref"], res["fin"],
                             res.fin_limit_rad, res["theta"], step_time_s=sc.command.step_time_s,
-                            step_m=sc.command.final_m, fin_cmd=res["fin_cmd"])
+                            step_m=sc.command.final_m, fin_cmd=res["fin_cmd"], roll=res["phi"], yaw=res["psi"],
+                            drift=drift_history(res.telemetry))
     exp = Experiment(sc, res, m, rec, seconds, error, status)
     if interrupted is not None:
         interrupted.experiment = exp
         raise interrupted
     return exp
+
+
+def drift_history(telemetry: dict):
+    """An adaptive controller's |K - K(0)| (MRAC) or |w - w(0)| (NN-MRAC) over the run, else None."""
+    for key in ("gain_change_norm", "weight_change_norm"):
+        if key in telemetry:
+            return telemetry[key]
+    return None
 
 
 def format_metrics_table(rows: list[tuple[str, metrics.RunMetrics | None, str]]) -> str:

@@ -24,6 +24,12 @@ class RunMetrics:
     rms_fin_deg: float
     saturation_time_s: float    # time with the fin, commanded or actual, at its limit
     peak_pitch_deg: float
+    rms_cmd_error_m: float = math.nan       # RMS (command - depth): the headline tracking figure
+    fin_reversals_per_s: float = math.nan   # direction reversals of the commanded fin (moves > 0.05 deg)
+    rms_fin_rate_deg_s: float = math.nan    # RMS rate of the commanded fin
+    max_roll_deg: float = math.nan          # largest |roll|
+    max_yaw_deg: float = math.nan           # largest |heading - initial heading|
+    max_gain_drift: float = math.nan        # adaptive controllers: largest |K - K(0)| (2-norm), or |w - w(0)|
 
     def as_dict(self) -> dict[str, float]:
         return asdict(self)
@@ -51,15 +57,46 @@ LABELS = {
     "steady_state_error_m": "ss error (m)", "iae_m_s": "IAE (m s)", "ise_m2_s": "ISE (m2 s)",
     "rms_ref_error_m": "RMS vs ref (m)", "max_ref_error_m": "max vs ref (m)", "peak_fin_deg": "peak fin (deg)",
     "rms_fin_deg": "RMS fin (deg)", "saturation_time_s": "saturated (s)", "peak_pitch_deg": "peak pitch (deg)",
+    "rms_cmd_error_m": "RMS vs cmd (m)", "fin_reversals_per_s": "fin reversals (1/s)",
+    "rms_fin_rate_deg_s": "RMS fin rate (deg/s)", "max_roll_deg": "max roll (deg)", "max_yaw_deg": "max yaw (deg)",
+    "max_gain_drift": "gain drift",
 }
+CHATTER_HYSTERESIS_RAD = math.radians(0.05)
+
+
+def fin_chatter(t, fin_cmd, hysteresis_rad: float = CHATTER_HYSTERESIS_RAD) -> tuple[float, float]:
+    """(direction reversals per second, RMS rate in deg/s) of a commanded fin. A reversal counts once
+    the fin has moved more than ``hysteresis_rad`` back from its last extreme, so rounding-level
+    dither is not chatter; a 0.5 Hz oscillation of 1 deg counts 1 reversal a second."""
+    t, u = np.asarray(t, dtype=float), np.asarray(fin_cmd, dtype=float)
+    if len(t) < 3 or t[-1] <= t[0]:
+        return math.nan, math.nan
+    rate = np.diff(u) / np.diff(t)
+    reversals, direction, extreme = 0, 0, float(u[0])
+    for v in u[np.r_[True, np.diff(u) != 0]].tolist():  # held samples say nothing new
+        if direction == 0:
+            if abs(v - extreme) > hysteresis_rad:
+                direction, extreme = (1 if v > extreme else -1), v
+        elif direction * (v - extreme) > 0:
+            extreme = v  # still going the same way
+        elif abs(v - extreme) > hysteresis_rad:
+            reversals, direction, extreme = reversals + 1, -direction, v
+    return reversals / float(t[-1] - t[0]), math.degrees(float(np.sqrt(np.mean(rate**2))))
 
 
 def compute(t, depth, command, reference, fin, fin_limit_rad, pitch, *, step_time_s=0.0, step_m=None,
-            band=0.02, fin_cmd=None) -> RunMetrics:
+            band=0.02, fin_cmd=None, roll=None, yaw=None, drift=None) -> RunMetrics:
     """Metrics over t >= step_time_s of depth (relative to the datum) against a step of ``step_m``.
     A zero step (a depth hold) has no rise, overshoot or settling figures (NaN). The fin counts as
-    saturated while the actual fin or the command ``fin_cmd`` (rad) is at the limit."""
+    saturated while the actual fin or the command ``fin_cmd`` (rad) is at the limit. Chatter, roll,
+    yaw (rad) and ``drift`` (an adaptive controller's |K - K(0)| history) are over the whole run."""
     fin_cmd = fin if fin_cmd is None else fin_cmd
+    reversals, fin_rate = fin_chatter(t, fin_cmd)
+    roll_max = math.degrees(float(np.max(np.abs(roll)))) if roll is not None and len(roll) else math.nan
+    yaw_max = (math.degrees(float(np.max(np.abs(np.unwrap(np.asarray(yaw)) - yaw[0]))))
+               if yaw is not None and len(yaw) else math.nan)
+    drift = np.asarray(drift, dtype=float) if drift is not None else np.array([])
+    drift_max = float(np.nanmax(drift)) if np.isfinite(drift).any() else math.nan
     arrays = map(np.asarray, (t, depth, command, reference, fin, pitch, fin_cmd))
     t, depth, command, reference, fin, pitch, fin_cmd = arrays
     w = t >= step_time_s - 1e-9
@@ -81,4 +118,5 @@ def compute(t, depth, command, reference, fin, fin_limit_rad, pitch, *, step_tim
         float(np.sum(err**2 * dt)), float(np.sqrt(np.mean((depth - reference) ** 2))),
         float(np.max(np.abs(depth - reference))), math.degrees(float(np.max(np.abs(fin)))),
         math.degrees(float(np.sqrt(np.mean(fin**2)))), float(np.sum(dt[sat])),
-        math.degrees(float(np.max(np.abs(pitch)))))
+        math.degrees(float(np.max(np.abs(pitch)))), float(np.sqrt(np.mean(err**2))), reversals, fin_rate,
+        roll_max, yaw_max, drift_max)
