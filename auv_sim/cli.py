@@ -272,7 +272,7 @@ def _cmd_campaign(args) -> int:
         raise InputError(f"campaign replay: --grid must be in 0..{len(campaign.grid_points()) - 1}, got {args.grid}")
     sc, values = campaign.episode_scenario(args.episode, campaign.grid_points()[args.grid])
     rec = folder / "replays" / f"{sc.name}-grid{args.grid}.rrd"
-    exp = run_scenarios([sc], record_paths=[rec])[0]  # as the campaign ran it (a batch of one)
+    exp = run_scenarios([sc], record_paths=[rec])[0]  # as the campaign ran it (a batch of one), margins added
     print(f"episode {args.episode} (grid {args.grid}), drawn {values}: status {exp.status}"
           + (f", settling {exp.metrics.settling_time_s:.3g} s" if exp.metrics else f", {exp.error}"))
     print(f"recording: {rec}  (replay: rerun {rec})")

@@ -173,6 +173,11 @@ class Controller(ABC):
         """The reference model's depth (m) at the last step, if the controller has one."""
         return None
 
+    def frozen_feedback(self) -> "tuple[np.ndarray, float] | None":
+        """(K_x, k_int): the controller frozen as u = K_x x + k_int int(z - u_m) dt (+ terms in the
+        command), for margins (controllers/margins.py); None where it is not such a loop."""
+        return None
+
     @classmethod
     def batch(cls, controllers: "list[Controller]") -> "ControllerBatch":
         """One vectorised step over many designed controllers of this class with equal settings

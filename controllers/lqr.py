@@ -69,6 +69,9 @@ class LQR(Controller):
     def telemetry(self):
         return {"integral_m_s": self.integral}
 
+    def frozen_feedback(self):
+        return -self.K[:4], (-float(self.K[4]) if len(self.K) == 5 else 0.0)
+
     @classmethod
     def batch(cls, controllers):
         return LQRBatch(controllers)

@@ -45,7 +45,7 @@ class MRACSettings:
     beta_p: float = 0.0                  # K_u proportional gain
     q: object = 1.0                      # Q of the Lyapunov equation
     projection: float | None = None      # |K - K(0)| <= projection * max(|K(0)|, 0.01), per entry
-    sigma: float = 0.0                   # sigma-modification
+    sigma: float | None = None           # sigma-modification (leaks K - K(0)); bounded 0.5, landau 0
     e_mod: float = 0.0                   # e-modification
     variant: str = "bounded"             # "bounded" (the default remedy) or "landau" (the law before it); see below
     normalise: float | None = None       # normalised law: rates / (1 + normalise |phi|^2); bounded 1, landau 0
@@ -62,8 +62,8 @@ class MRACSettings:
 
 # What each variant sets where the settings leave it out (docs/controllers.md, "Drift"):
 VARIANTS = {
-    "bounded": {"regressor": "deviation", "normalise": 1.0, "bounds": "design"},
-    "landau": {"regressor": "state", "normalise": 0.0, "bounds": "none"},
+    "bounded": {"regressor": "deviation", "normalise": 1.0, "sigma": 0.5, "bounds": "design"},
+    "landau": {"regressor": "state", "normalise": 0.0, "sigma": 0.0, "bounds": "none"},
 }
 
 
@@ -161,6 +161,10 @@ class MRAC(Controller):
                 self.Kx_i = np.clip(self.Kx_i, -bx, bx)
                 self.Ku_i = min(max(self.Ku_i, -bu), bu)
                 self.kb = min(max(self.kb, -self.fin_limit_rad), self.fin_limit_rad)
+            if self.gain_box is not None:  # K_u gets K_x[z]'s width: the ideal K_u is -K_x[z]
+                self.Kx_i = np.clip(self.Kx_i, -self.gain_box, self.gain_box)
+                self.Ku_i = min(max(self.Ku_i, -self.gain_box[2]), self.gain_box[2])
+                self.kb = min(max(self.kb, -self.fin_limit_rad), self.fin_limit_rad)
         kx = self.Kx0 + self.Kx_i
         ku = self.Ku0 + self.Ku_i
         if adapt:
@@ -223,7 +227,11 @@ class MRAC(Controller):
         kx, ku = self._last
         dk = kx - self.Kx0
         return {"y_e": self.y_e, "gain_change_norm": math.sqrt(dk @ dk),
-                "K_u": float(ku), "bias_rad": self.kb}
+                "K_u": float(ku), "bias_rad": self.kb, "K_w": float(kx[0]), "K_q": float(kx[1]),
+                "K_z": float(kx[2]), "K_theta": float(kx[3])}
+
+    def frozen_feedback(self):
+        return np.array(self._last[0], dtype=float), 0.0
 
     @classmethod
     def batch(cls, controllers):
@@ -277,6 +285,10 @@ class MRACBatch(ControllerBatch):
             if st.projection is not None:
                 kx_i = np.clip(kx_i, -self.bx, self.bx)
                 ku_i = np.minimum(np.maximum(ku_i, -self.bu), self.bu)
+                kb = np.minimum(np.maximum(kb, -self.lim), self.lim)
+            if self.box is not None:
+                kx_i = np.clip(kx_i, -self.box, self.box)
+                ku_i = np.minimum(np.maximum(ku_i, -self.box[:, 2]), self.box[:, 2])
                 kb = np.minimum(np.maximum(kb, -self.lim), self.lim)
             self.Kx_i = np.where(adapt[:, None], kx_i, self.Kx_i)
             self.Ku_i = np.where(adapt, ku_i, self.Ku_i)
@@ -337,4 +349,5 @@ class MRACBatch(ControllerBatch):
     def telemetry(self):
         dk = self.kx - self.Kx0
         return {"y_e": self.y_e, "gain_change_norm": np.sqrt(rowdot(dk, dk)),
-                "K_u": self.ku, "bias_rad": self.kb}
+                "K_u": self.ku, "bias_rad": self.kb, "K_w": self.kx[:, 0], "K_q": self.kx[:, 1],
+                "K_z": self.kx[:, 2], "K_theta": self.kx[:, 3]}

@@ -150,6 +150,10 @@ class NNMRAC(Controller):
     def reference_depth(self) -> float:
         return self.loop.z_m
 
+    def frozen_feedback(self):
+        """The reference-model gains K(0) only: the network's term is left out (it is not linear)."""
+        return self.Kx0.copy(), 0.0
+
     def telemetry(self) -> dict[str, float]:
         dw = self.w - self.w0
         return {"y_e": self.y_e, "u_nn_rad": self.u_nn, "weight_norm": math.sqrt(self.w @ self.w),

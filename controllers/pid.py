@@ -73,6 +73,10 @@ class CascadePID(Controller):
     def telemetry(self):
         return {"theta_cmd_rad": self.theta_cmd, "integral_m_s": self.integral}
 
+    def frozen_feedback(self):
+        # theta_c = -(kp (u_m - z) + ki int(u_m - z)), unsaturated: u = k_theta theta + k_q q - k_theta theta_c
+        return np.array([0.0, self.k_q, -self.k_theta * self.kp, self.k_theta]), -self.k_theta * self.ki
+
     @classmethod
     def batch(cls, controllers):
         return PIDBatch(controllers)

@@ -181,8 +181,8 @@ def _linear_run(settings, plant=PLUS30, dist=Disturbances(), duration=20.0, **li
 
 
 def test_projection_bounds_the_gains():
-    free, _ = _linear_run({})
-    c, _ = _linear_run({"projection": 0.01})
+    free, _ = _linear_run({"variant": "landau"})
+    c, _ = _linear_run({"projection": 0.01, "variant": "landau"})
     bound = 0.01 * np.maximum(np.abs(c.Kx0), 0.01)
     assert np.any(np.abs(free.Kx_i) > bound)  # without projection the gains go beyond the box
     assert np.all(np.abs(c.Kx_i) <= bound + 1e-15)
@@ -194,8 +194,8 @@ def test_dead_zone_stops_adaptation():
 
 
 def test_sigma_modification_leaks_the_integral_gains():
-    free, _ = _linear_run({})
-    leaky, _ = _linear_run({"sigma": 5.0})
+    free, _ = _linear_run({"variant": "landau"})
+    leaky, _ = _linear_run({"sigma": 5.0, "variant": "landau"})
     assert np.linalg.norm(leaky.Kx_i) < 0.5 * np.linalg.norm(free.Kx_i)
 
 

@@ -12,6 +12,7 @@ import pytest
 from auv_sim.experiments import metrics
 from auv_sim.experiments.closed_loop import ClosedLoopDiverged, run_closed_loop
 from auv_sim.experiments.experiment import run_scenario
+from auv_sim.experiments.loop_margins import margin_history, worst
 from auv_sim.experiments.scenario import load
 from auv_sim.experiments.signals import DepthCommand
 from auv_sim.vehicle import linear
@@ -46,6 +47,8 @@ def test_bounded_mrac_stays_bounded_and_quiet_for_300s(scale):
     assert reversals < MAX_REVERSALS_PER_S
     drift = np.nanmax(r.telemetry["gain_change_norm"])
     assert drift <= np.linalg.norm(c.gain_box) + 1e-12  # inside the design's box by construction
+    history = margin_history(c, DESIGN, r.telemetry, r["t"], 0.1)
+    assert worst(history)[2] > 0.2  # the loop frozen at any second of the run keeps 0.2 s of delay margin
     assert model_following(r) < 0.05
     for t_hold, depth in STEPS:  # every commanded depth held within 2 cm before the next command
         end = min([t for t, _ in STEPS if t > t_hold], default=300.0)
@@ -56,13 +59,16 @@ def test_bounded_mrac_stays_bounded_and_quiet_for_300s(scale):
 @pytest.mark.parametrize("scale", [0.7, 1.3])
 def test_adaptation_beats_frozen_gains_over_300s(scale):
     """At +-30 % the adapted loop follows its reference model at least twice as closely as the same
-    design with the adaptation removed (measured 0.038 against 0.127 m at -30 %, 0.025 against 0.093 m at
-    +30 %); with the sign flipped it strays by more than half a metre."""
+    design with the adaptation removed; with the sign flipped it strays by more than half a metre, or
+    leaves the envelope."""
     _, adaptive = linear_run(scale)
     _, fixed = linear_run(scale, {"alpha": 1e-12, "bias_gain": 0.0})
     assert model_following(adaptive) < 0.5 * model_following(fixed)
-    _, flipped = linear_run(scale, flip=True)
-    assert model_following(flipped) > 0.5
+    try:
+        _, flipped = linear_run(scale, flip=True)
+        assert model_following(flipped) > 0.5
+    except ClosedLoopDiverged:  # or it leaves the envelope altogether
+        pass
 
 
 def test_the_law_before_the_remedy_leaves_the_envelope_at_plus_30_percent():
@@ -87,6 +93,8 @@ def test_adaptive_defaults_on_the_nonlinear_plant_for_300s(name):
     m, r = exp.metrics, exp.result
     assert m.fin_reversals_per_s < 1.5
     assert m.max_yaw_deg < 1.0
+    if name == "mrac-step":  # frozen every second on the design model: the box keeps 0.17 s; the law
+        assert m.worst_delay_margin_s > 0.1  # before the remedy reaches 0.007 s, sigma alone 0.005 s
     for t_hold, depth in STEPS:
         end = min([t for t, _ in STEPS if t > t_hold], default=300.0)
         window = (r["t"] > end - 5.0) & (r["t"] <= end)

@@ -257,7 +257,7 @@ def _run_chunk(campaign: Campaign, tasks: list[tuple[int, int]], batch: bool = T
 
     points = campaign.grid_points()
     drawn = [campaign.episode_scenario(i, points[g]) for g, i in tasks]
-    exps = run_scenarios([sc for sc, _ in drawn], batch=batch)
+    exps = run_scenarios([sc for sc, _ in drawn], batch=batch, with_margins=False)
     return [_row(campaign, g, i, sc, values, exp) for (g, i), (sc, values), exp in zip(tasks, drawn, exps)]
 
 

@@ -88,7 +88,8 @@ def build_controller(sc: Scenario, model: linear.LinearModel):
     return ctrl, reference
 
 
-def run_scenario(sc: Scenario, *, record_path: Path | None = None, progress: bool = False) -> Experiment:
+def run_scenario(sc: Scenario, *, record_path: Path | None = None, progress: bool = False,
+                 with_margins: bool = True) -> Experiment:
     """Run a scenario. A divergence or a departure from the envelope is reported in the result's
     ``status`` and ``error``; an interrupt (SIGINT/SIGTERM, taken between two steps) raises
     :class:`RunInterrupted` with the partial ``Experiment`` attached as ``.experiment``. The
@@ -113,28 +114,29 @@ def run_scenario(sc: Scenario, *, record_path: Path | None = None, progress: boo
         if bar is not None:
             bar.close()
         plant.close()
-    return _finish(sc, model, ctrl, plant, outcome, time.perf_counter() - t0, record_path)
+    return _finish(sc, model, ctrl, plant, outcome, time.perf_counter() - t0, record_path, with_margins)
 
 
 def run_scenarios(scenarios: list[Scenario], *, batch: bool = True,
-                  record_paths: "list[Path | None] | None" = None) -> list[Experiment]:
+                  record_paths: "list[Path | None] | None" = None, with_margins: bool = True) -> list[Experiment]:
     """Run many scenarios, in order (recordings where ``record_paths`` names them). With ``batch``,
     those that can share a batched loop (the native nonlinear plant, one controller class with
     equal settings, one timestep and duration) run together through
     :func:`batch_loop.run_closed_loop_batch`: an episode's result is then the same whatever batch it
     is in (tested bit for bit), and agrees with :func:`run_scenario` to rounding; the rest run one
-    at a time through :func:`run_scenario`."""
+    at a time through :func:`run_scenario`. ``with_margins=False`` skips the adapted-loop margins
+    (a few ms per change of gains; campaigns skip them)."""
     paths = record_paths or [None] * len(scenarios)
     out: list[Experiment | None] = [None] * len(scenarios)
     groups: dict[tuple, list[int]] = {}
     for i, sc in enumerate(scenarios):
         key = _batch_key(sc) if batch else None
         if key is None:
-            out[i] = run_scenario(sc, record_path=paths[i])
+            out[i] = run_scenario(sc, record_path=paths[i], with_margins=with_margins)
         else:
             groups.setdefault(key, []).append(i)
     for idx in groups.values():
-        for i, exp in zip(idx, _run_batch([scenarios[i] for i in idx], [paths[i] for i in idx])):
+        for i, exp in zip(idx, _run_batch([scenarios[i] for i in idx], [paths[i] for i in idx], with_margins)):
             out[i] = exp
     return out  # type: ignore[return-value]
 
@@ -151,7 +153,7 @@ def _batch_key(sc: Scenario):
             sc.physics_timestep_s, int(round(sc.duration_s / sc.physics_timestep_s)))
 
 
-def _run_batch(scenarios: list[Scenario], record_paths: list) -> list[Experiment]:
+def _run_batch(scenarios: list[Scenario], record_paths: list, with_margins: bool = True) -> list[Experiment]:
     from .batch_loop import run_closed_loop_batch
 
     parts = [_prepare(sc) for sc in scenarios]
@@ -167,7 +169,7 @@ def _run_batch(scenarios: list[Scenario], record_paths: list) -> list[Experiment
         for p in plants:
             p.close()
     seconds = (time.perf_counter() - t0) / len(scenarios)
-    return [_finish(sc, p.model, p.controller, p.plant, o, seconds, rec)
+    return [_finish(sc, p.model, p.controller, p.plant, o, seconds, rec, with_margins)
             for sc, p, o, rec in zip(scenarios, parts, outcomes, record_paths)]
 
 
@@ -192,7 +194,8 @@ def _prepare(sc: Scenario) -> Prepared:
     return Prepared(model, ctrl, reference, plant, initial, env, float(sc.plant["start_depth_m"]))
 
 
-def _finish(sc: Scenario, model, ctrl, plant, outcome, seconds: float, record_path: Path | None) -> Experiment:
+def _finish(sc: Scenario, model, ctrl, plant, outcome, seconds: float, record_path: Path | None,
+            with_margins: bool = True) -> Experiment:
     """The Experiment of a run's outcome (a RunResult, or the error that stopped it with its partial
     result); writes the recording if asked; re-raises an interrupt with the Experiment attached."""
     error, status, interrupted = "", "ok", None
@@ -204,6 +207,12 @@ def _finish(sc: Scenario, model, ctrl, plant, outcome, seconds: float, record_pa
         res = outcome
     res.meta.update(scenario=sc.name, controller=ctrl.name, plant=sc.plant["kind"],
                     coefficients=plant.coefficients.name, design=model.source, status=status, error=error)
+    history = {}
+    if with_margins:
+        from .loop_margins import margin_history, worst
+
+        history = margin_history(ctrl, model, res.telemetry, res["t"], sc.plant["fin_time_constant_s"])
+        res.telemetry.update(history)
     rec = None
     if record_path is not None:
         from .recording import write_recording
@@ -214,7 +223,8 @@ def _finish(sc: Scenario, model, ctrl, plant, outcome, seconds: float, record_pa
         m = metrics.compute(res["t"], res["z"], res["depth_cmd"], res["depth_ref"], res["fin"],
                             res.fin_limit_rad, res["theta"], step_time_s=sc.command.step_time_s,
                             step_m=sc.command.final_m, fin_cmd=res["fin_cmd"], roll=res["phi"], yaw=res["psi"],
-                            drift=drift_history(res.telemetry))
+                            drift=drift_history(res.telemetry), margins=worst(history) if history else
+                            (math.nan,) * 3)
     exp = Experiment(sc, res, m, rec, seconds, error, status)
     if interrupted is not None:
         interrupted.experiment = exp

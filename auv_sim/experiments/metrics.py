@@ -30,6 +30,9 @@ class RunMetrics:
     max_roll_deg: float = math.nan          # largest |roll|
     max_yaw_deg: float = math.nan           # largest |heading - initial heading|
     max_gain_drift: float = math.nan        # adaptive controllers: largest |K - K(0)| (2-norm), or |w - w(0)|
+    worst_gain_margin: float = math.nan     # of the loop with the gains frozen on the design model, checked
+    worst_phase_margin_deg: float = math.nan  # every second (experiments/loop_margins.py): the gain margin
+    worst_delay_margin_s: float = math.nan  # nearest 1, the smallest phase and delay margins
 
     def as_dict(self) -> dict[str, float]:
         return asdict(self)
@@ -59,7 +62,8 @@ LABELS = {
     "rms_fin_deg": "RMS fin (deg)", "saturation_time_s": "saturated (s)", "peak_pitch_deg": "peak pitch (deg)",
     "rms_cmd_error_m": "RMS vs cmd (m)", "fin_reversals_per_s": "fin reversals (1/s)",
     "rms_fin_rate_deg_s": "RMS fin rate (deg/s)", "max_roll_deg": "max roll (deg)", "max_yaw_deg": "max yaw (deg)",
-    "max_gain_drift": "gain drift",
+    "max_gain_drift": "gain drift", "worst_gain_margin": "worst GM", "worst_phase_margin_deg": "worst PM (deg)",
+    "worst_delay_margin_s": "worst DM (s)",
 }
 CHATTER_HYSTERESIS_RAD = math.radians(0.05)
 
@@ -85,7 +89,8 @@ def fin_chatter(t, fin_cmd, hysteresis_rad: float = CHATTER_HYSTERESIS_RAD) -> t
 
 
 def compute(t, depth, command, reference, fin, fin_limit_rad, pitch, *, step_time_s=0.0, step_m=None,
-            band=0.02, fin_cmd=None, roll=None, yaw=None, drift=None) -> RunMetrics:
+            band=0.02, fin_cmd=None, roll=None, yaw=None, drift=None,
+            margins=(math.nan, math.nan, math.nan)) -> RunMetrics:
     """Metrics over t >= step_time_s of depth (relative to the datum) against a step of ``step_m``.
     A zero step (a depth hold) has no rise, overshoot or settling figures (NaN). The fin counts as
     saturated while the actual fin or the command ``fin_cmd`` (rad) is at the limit. Chatter, roll,
@@ -119,4 +124,4 @@ def compute(t, depth, command, reference, fin, fin_limit_rad, pitch, *, step_tim
         float(np.max(np.abs(depth - reference))), math.degrees(float(np.max(np.abs(fin)))),
         math.degrees(float(np.sqrt(np.mean(fin**2)))), float(np.sum(dt[sat])),
         math.degrees(float(np.max(np.abs(pitch)))), float(np.sqrt(np.mean(err**2))), reversals, fin_rate,
-        roll_max, yaw_max, drift_max)
+        roll_max, yaw_max, drift_max, *margins)

@@ -1,0 +1,113 @@
+"""Stability margins of a controller's loop with its gains frozen, on the design model.
+
+The loop is broken at the stern-plane command: the controller, frozen as u = K_x x + k_i xi with
+xi_dot = z - u_m (its integral of depth error, if it has one), drives the design model through the
+first-order fin lag 1 / (tau s + 1). L(s) = -[K_x k_i] (sI - A_aug)^-1 B_aug (lag included in
+A_aug) is the loop gain in the negative-feedback sense. Continuous time: the 50 Hz sample and hold
+adds about T/2 = 0.01 s of delay, which the delay margin does not count.
+
+Margins (what python-control's stability_margins reports, and the test compares with it):
+gain margin, the factor 1 / |L| at the phase crossover (-180 deg) nearest to instability, i.e. the
+one closest to 1 (below 1 for this open-loop unstable plant: the gain may only fall that far;
+inf without a crossover); at the gain crossovers (|L| = 1): the phase margin (deg), the smallest
+phase change of either sign that puts L on -1 (the loop's gains at a box corner can leave a
+crossover whose nearest way to -1 is a phase lead), and the delay margin (s), the smallest delay
+that does (a delay only lags: (angle L + 180 deg) mod 360 deg over the crossover frequency).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+OMEGA = np.logspace(-3, 3, 600)  # rad/s
+
+
+@dataclass(frozen=True)
+class Margins:
+    gain: float           # factor (> 1 is stable); inf without a phase crossover
+    phase_deg: float      # inf without a gain crossover
+    delay_s: float        # phase margin / crossover frequency
+    crossover_rad_s: float
+
+
+NO_MARGINS = Margins(math.nan, math.nan, math.nan, math.nan)
+
+
+def loop(a: np.ndarray, b: np.ndarray, k_x: np.ndarray, k_int: float = 0.0, tau_s: float = 0.1):
+    """(A_aug, B_aug, C_aug) of L(s) over [x, (xi), (fin)] for the frozen controller above."""
+    n = a.shape[0]
+    integral = k_int != 0.0
+    m = n + int(integral) + int(tau_s > 0)
+    aa, bb, cc = np.zeros((m, m)), np.zeros(m), np.zeros(m)
+    aa[:n, :n] = a
+    if integral:
+        aa[n, 2] = 1.0  # xi_dot = z (the command is an input, not part of the loop)
+    k = np.concatenate((k_x, [k_int] if integral else []))
+    if tau_s > 0:
+        f = m - 1
+        aa[:n, f] = b
+        aa[f, f] = -1.0 / tau_s
+        bb[f] = 1.0 / tau_s
+    else:
+        bb[:n] = b
+    cc[:len(k)] = -k
+    return aa, bb, cc
+
+
+def frequency_response(aa, bb, cc, omega=OMEGA) -> np.ndarray:
+    """L(j omega) = cc (j omega I - aa)^-1 bb (one batched solve; the integrators make aa defective,
+    so no eigen-decomposition)."""
+    m = aa.shape[0]
+    sys = 1j * omega[:, None, None] * np.eye(m)[None] - aa[None]
+    return np.linalg.solve(sys, np.broadcast_to(bb.astype(complex), (len(omega), m))[..., None])[..., 0] @ cc
+
+
+def margins(a, b, k_x, k_int: float = 0.0, tau_s: float = 0.1) -> Margins:
+    """The margins of the frozen loop (see the module docstring): crossovers bracketed on a 600-point
+    logarithmic grid, then located by bisection on L itself."""
+    aa, bb, cc = loop(np.asarray(a, float), np.ravel(b).astype(float), np.asarray(k_x, float), float(k_int), tau_s)
+    w = OMEGA
+    resp = frequency_response(aa, bb, cc, w)
+    mag, ph = np.abs(resp), np.unwrap(np.angle(resp))
+
+    def at(omega: float) -> complex:
+        return complex(frequency_response(aa, bb, cc, np.array([omega]))[0])
+
+    def bisect(i: int, value) -> float:
+        """The omega in [w[i], w[i+1]] where value(omega) changes sign (value(w[i]) < 0 side kept)."""
+        lo, hi = math.log(w[i]), math.log(w[i + 1])
+        v_lo = value(w[i])
+        for _ in range(40):
+            mid = 0.5 * (lo + hi)
+            if (value(math.exp(mid)) < 0) == (v_lo < 0):
+                lo = mid
+            else:
+                hi = mid
+        return math.exp(0.5 * (lo + hi))
+
+    gm = math.inf
+    turns = np.floor((ph + math.pi) / (2 * math.pi))  # the unwrapped phase passes -180 deg + k 360 deg
+    for i in np.flatnonzero(np.diff(turns) != 0):
+        level = max(turns[i], turns[i + 1]) * 2 * math.pi - math.pi
+        ref = resp[i]
+        wi = bisect(i, lambda om: ph[i] + np.angle(at(om) / ref) - level)
+        g = 1.0 / abs(at(wi))
+        if abs(math.log(g)) < abs(math.log(gm)):
+            gm = g
+    pm, dm, wc = math.inf, math.inf, math.nan
+    lm = np.log(mag)
+    for i in np.flatnonzero(np.diff(np.sign(lm)) != 0):
+        wi = bisect(i, lambda om: math.log(abs(at(om))))
+        lag = (np.angle(at(wi)) + math.pi) % (2 * math.pi)  # rad of pure lag that reaches -1
+        p = math.degrees(lag if lag <= math.pi else lag - 2 * math.pi)
+        if abs(p) < abs(pm):
+            pm, wc = p, wi
+        dm = min(dm, lag / wi)
+    return Margins(gm, pm, dm, wc)
+
+
+def _cross(y0: float, y1: float, level: float) -> float:
+    return 0.0 if y1 == y0 else (level - y0) / (y1 - y0)
