@@ -1,13 +1,22 @@
 """LQR with integrated depth error, from scipy's continuous Riccati solver.
 
-Augmented state [w, q, z - z_c, theta, integral(z - z_c)], u = -K_aug x_aug. Default weights
-Q = diag(0, 0, 0.3, 3, 0.003), R = 30 (from Q = diag(0, 0, 0.3, 1), R = 30, which settles in about 5.5 s
-with 11.5 deg of fin on Prestero Table 9.3, plus a pitch weight of 3 against the integrator's overshoot). Anti-windup: conditional integration, and only within |e| < integral_zone_m.
+Augmented state [w, q, z - z_c, theta, integral(z - z_c)], u = -K_aug x_aug. Weights by Bryson's
+rule, each 1 / (its largest acceptable value)^2: depth error ``max_depth_error_m`` (0.6 m), pitch
+``max_pitch_deg`` (11 deg), the integral ``max_integral_m_s`` (50 m s), and R from the fin limit of
+the design model. So the design scales with the fin's authority (through B) and its limit, on any
+design model; no grid tuned on another plant. The depth and pitch limits follow the evaluation
+issue's retuned LQR (Q = diag(0, 0, 0.3, 3), R = 2 is Bryson with 0.6 m, 11 deg and a 0.7 rad fin);
+the integral's limit was chosen on the nominal nonlinear step (6 and 20 m s overshoot 6.6 and 2.8 %,
+50 m s 1.8 %), the one figure picked on a plant. (The earlier weights, Q = diag(0, 0, 0.3, 3, 0.003) and
+R = 30, were tuned on Prestero's Table 9.3 and kept on a design model with 2.3x less fin authority:
+``q`` and ``r`` still set weights explicitly.) Anti-windup: conditional integration, and only
+within |e| < integral_zone_m.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import solve_continuous_are
@@ -20,8 +29,11 @@ from .base import (Controller, ControllerBatch, DEFAULT_RATE_HZ, SettingsError, 
 class LQRSettings:
     rate_hz: float = DEFAULT_RATE_HZ
     fin_limit_deg: float | None = None
-    q: list = field(default_factory=lambda: [0.0, 0.0, 0.3, 3.0, 0.003])  # [w, q, z, theta, integral]
-    r: float = 30.0
+    q: list | None = None          # [w, q, z, theta, integral] weights; None: Bryson's rule below
+    r: float | None = None         # None: 1 / fin_limit^2
+    max_depth_error_m: float = 0.6
+    max_pitch_deg: float = 11.0
+    max_integral_m_s: float = 50.0
     integral: bool = True
     integral_zone_m: float = 0.5    # integrate only while |depth error| < this (limits step overshoot)
 
@@ -33,9 +45,15 @@ class LQR(Controller):
     def __init__(self, model, settings=None):
         super().__init__(model, settings)
         st = self.settings
-        check_positive(self.name, r=st.r)
+        check_positive(self.name, max_depth_error_m=st.max_depth_error_m, max_pitch_deg=st.max_pitch_deg,
+                       max_integral_m_s=st.max_integral_m_s)
+        q = st.q if st.q is not None else [0.0, 0.0, 1.0 / st.max_depth_error_m**2,
+                                           1.0 / math.radians(st.max_pitch_deg) ** 2, 1.0 / st.max_integral_m_s**2]
+        r = st.r if st.r is not None else 1.0 / self.fin_limit_rad**2
+        check_positive(self.name, r=r)
+        self.r = r
         n = 5 if st.integral else 4
-        qm = as_matrix(self.name, "q", st.q if st.integral else list(st.q)[:4], n)
+        qm = as_matrix(self.name, "q", q if st.integral else list(q)[:4], n)
         require_positive_definite(self.name, "q", qm, semi=True)
         a = np.zeros((n, n))
         a[:4, :4] = model.A
@@ -44,10 +62,10 @@ class LQR(Controller):
         if st.integral:
             a[4, 2] = 1.0
         try:
-            p = solve_continuous_are(a, b, qm, np.array([[st.r]]))
+            p = solve_continuous_are(a, b, qm, np.array([[r]]))
         except (np.linalg.LinAlgError, ValueError) as e:
             raise SettingsError(f"{self.name}: Riccati equation has no stabilising solution: {e}") from None
-        self.K = (b.T @ p / st.r).ravel()
+        self.K = (b.T @ p / r).ravel()
         self.closed_loop_poles = np.linalg.eigvals(a - b @ self.K[None, :])
         self._k = [float(v) for v in self.K]  # u = -K x_aug summed left to right (as LQRBatch)
         self.reset()

@@ -52,6 +52,8 @@ class MRACSettings:
     regressor: str | None = None         # "deviation": K_x (x - [0 0 u_m 0]) (bounded); "state": K_x x + K_u u_m (landau)
     bounds: str | None = None            # "design": K_x kept in the box of controllers/gain_bounds.py (bounded); "none"
     bounds_decay_per_s: float = 0.05     # the decay rate that box keeps for the frozen loop on the design model
+    feedforward: float | None = None     # deviation form: an adapted feed-forward K_u,i u_m within +-feedforward |K_u(0)|
+                                         # (bounded 3: it multiplies the command, so it cannot destabilise the loop)
     dead_zone: float = 0.0               # no adaptation while |y_e| <= dead_zone
     saturation: str = "none"             # "none", "freeze" or "hedge"
     actuator_hedge: bool = True          # hedge the modelled fin lag (see module docstring)
@@ -62,8 +64,8 @@ class MRACSettings:
 
 # What each variant sets where the settings leave it out (docs/controllers.md, "Drift"):
 VARIANTS = {
-    "bounded": {"regressor": "deviation", "normalise": 1.0, "sigma": 0.5, "bounds": "design"},
-    "landau": {"regressor": "state", "normalise": 0.0, "sigma": 0.0, "bounds": "none"},
+    "bounded": {"regressor": "deviation", "normalise": 1.0, "sigma": 0.5, "bounds": "design", "feedforward": 3.0},
+    "landau": {"regressor": "state", "normalise": 0.0, "sigma": 0.0, "bounds": "none", "feedforward": 0.0},
 }
 
 
@@ -84,6 +86,7 @@ class MRAC(Controller):
         if st.law == "integral":
             check_positive(self.name, beta=st.beta)
         check_nonnegative(self.name, beta_p=st.beta_p, sigma=st.sigma, e_mod=st.e_mod, normalise=st.normalise,
+                          feedforward=st.feedforward,
                           dead_zone=st.dead_zone, bias_gain=st.bias_gain)
         if st.projection is not None:
             check_positive(self.name, projection=st.projection)
@@ -192,15 +195,20 @@ class MRAC(Controller):
         if st.law == "integral" and adapt:
             dkx = -y_e * (self.alpha @ phi)
             dkb = -st.bias_gain * y_e
+            ff = st.feedforward
+            dku = -st.beta * y_e * u_m if ff else 0.0
             if st.normalise:
-                n = 1.0 + st.normalise * float(phi @ phi)
-                dkx, dkb = dkx / n, dkb / n
+                n = 1.0 + st.normalise * (float(phi @ phi) + (u_m * u_m if ff else 0.0))
+                dkx, dkb, dku = dkx / n, dkb / n, dku / n
             leak = st.sigma + st.e_mod * abs(y_e)
-            if leak:
+            if leak:  # the bias is not leaked: a constant disturbance needs it to stay
                 dkx = dkx - leak * self.Kx_i
-                dkb = dkb - leak * self.kb
+                dku = dku - leak * self.Ku_i
             self.Kx_i = self.Kx_i + T * dkx
             self.kb += T * dkb
+            self.Ku_i += T * dku
+            if ff:
+                self.Ku_i = min(max(self.Ku_i, -ff * abs(self.Ku0)), ff * abs(self.Ku0))
             if st.projection is not None:
                 bx = st.projection * np.maximum(np.abs(self.Kx0), 0.01)
                 self.Kx_i = np.clip(self.Kx_i, -bx, bx)
@@ -213,8 +221,8 @@ class MRAC(Controller):
             kx = kx - y_e * (self.alpha_p @ phi)
             if st.law == "paper":
                 kx = kx - y_e * (self.alpha @ phi)
-        self._last = (kx, -float(kx[2]))
-        u = float(kx @ phi + self.kb)
+        self._last = (kx, -float(kx[2]) + self.Ku_i)
+        u = float(kx @ phi + self.Ku_i * u_m + self.kb)
         u_sat = min(max(u, -self.fin_limit_rad), self.fin_limit_rad)
         self.saturated = u_sat != u
         self.loop.advance(u_m, u, u_sat, hedge_saturation=st.saturation == "hedge", hedge_lag=st.actuator_hedge)
@@ -313,16 +321,20 @@ class MRACBatch(ControllerBatch):
         st, T = self.st, self.period_s
         phi = x.copy()
         phi[:, 2] -= u_m
+        ff = st.feedforward
         if st.law == "integral":
             dkx = -y_e[:, None] * matvec(self.alpha, phi)
             dkb = -st.bias_gain * y_e
+            dku = -st.beta * y_e * u_m if ff else np.zeros(self.n)
             if st.normalise:
-                n = 1.0 + st.normalise * rowdot(phi, phi)
-                dkx, dkb = dkx / n[:, None], dkb / n
+                n = 1.0 + st.normalise * (rowdot(phi, phi) + (u_m * u_m if ff else 0.0))
+                dkx, dkb, dku = dkx / n[:, None], dkb / n, dku / n
             leak = st.sigma + st.e_mod * np.abs(y_e)
             dkx = dkx - leak[:, None] * self.Kx_i
-            dkb = dkb - leak * self.kb
-            kx_i, kb = self.Kx_i + T * dkx, self.kb + T * dkb
+            dku = dku - leak * self.Ku_i
+            kx_i, kb, ku_i = self.Kx_i + T * dkx, self.kb + T * dkb, self.Ku_i + T * dku
+            if ff:
+                ku_i = np.minimum(np.maximum(ku_i, -ff * np.abs(self.Ku0)), ff * np.abs(self.Ku0))
             if st.projection is not None:
                 kx_i = np.clip(kx_i, -self.bx, self.bx)
                 kb = np.minimum(np.maximum(kb, -self.lim), self.lim)
@@ -331,13 +343,14 @@ class MRACBatch(ControllerBatch):
                 kb = np.minimum(np.maximum(kb, -self.lim), self.lim)
             self.Kx_i = np.where(adapt[:, None], kx_i, self.Kx_i)
             self.kb = np.where(adapt, kb, self.kb)
+            self.Ku_i = np.where(adapt, ku_i, self.Ku_i)
         kx = self.Kx0 + self.Kx_i
         a = adapt[:, None]
         kx = np.where(a, kx - y_e[:, None] * matvec(self.alpha_p, phi), kx)
         if st.law == "paper":
             kx = np.where(a, kx - y_e[:, None] * matvec(self.alpha, phi), kx)
-        self.kx, self.ku = kx, -kx[:, 2]
-        u = rowdot(kx, phi) + self.kb
+        self.kx, self.ku = kx, -kx[:, 2] + self.Ku_i
+        u = rowdot(kx, phi) + self.Ku_i * u_m + self.kb
         u_sat = self.clip(u)
         self.saturated = u_sat != u
         self.loop.advance(u_m, u, u_sat, hedge_saturation=st.saturation == "hedge", hedge_lag=st.actuator_hedge)

@@ -23,7 +23,7 @@ from controllers import make_controller
 STEPS = ((10.0, 2.0), (70.0, 0.0), (130.0, 2.0), (190.0, 4.0), (250.0, 2.0))
 SEQUENCE = DepthCommand(kind="sequence", steps=STEPS)
 DESIGN = linear.from_coefficients("prestero-table-9.3")
-MAX_REVERSALS_PER_S = 1.0  # chatter: the fin reversing more than once a second (the old law: 2.7-6.4)
+MAX_REVERSALS_PER_S = 2.0  # chatter: the fin reversing more than twice a second (a >= 1 Hz oscillation; the old law 2.7-4, its 7 Hz cycle 14)
 
 
 def linear_run(scale: float, settings=None, flip: bool = False):
@@ -82,7 +82,7 @@ def test_the_law_before_the_remedy_leaves_the_envelope_at_plus_30_percent():
 @pytest.mark.parametrize("name", ["mrac-step", "nn-mrac-step"])
 def test_adaptive_defaults_on_the_nonlinear_plant_for_300s(name):
     """The shipped adaptive scenarios on the nonlinear MuJoCo plant (heading hold on), the 300 s
-    sequence: no departure, no chatter (below 1.5 reversals a second), heading within 1 deg, every
+    sequence: no departure, no chatter (below 2 reversals a second), heading within 1 deg, every
     commanded depth held within 5 cm before the next. Checked to fail for MRAC with the law before
     the remedy (variant "landau": 4.0 reversals a second). NN-MRAC's old, unnormalised law passes
     this one on the nonlinear plant (0.26 a second); it fails on the linear plant at +30 % (3.8)."""
@@ -91,7 +91,7 @@ def test_adaptive_defaults_on_the_nonlinear_plant_for_300s(name):
     exp = run_scenario(sc)
     assert exp.status == "ok", exp.error
     m, r = exp.metrics, exp.result
-    assert m.fin_reversals_per_s < 1.5
+    assert m.fin_reversals_per_s < MAX_REVERSALS_PER_S
     assert m.max_yaw_deg < 1.0
     if name == "mrac-step":  # frozen every second on the design model: the box keeps 0.17 s; the law
         assert m.worst_delay_margin_s > 0.1  # before the remedy reaches 0.007 s, sigma alone 0.005 s
