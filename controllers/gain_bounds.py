@@ -60,6 +60,18 @@ def _box(a_bytes, b_bytes, k_bytes, tau_s, decay, n):
 def design_box(a: np.ndarray, b: np.ndarray, k0: np.ndarray, tau_s: float, decay_per_s: float) -> np.ndarray:
     """Half-widths h: every K with |K - K(0)| <= h (per entry) keeps the frozen loop's slowest
     eigenvalue below -decay_per_s (checked at the box's corners and 400 seeded points inside).
-    Cached per design."""
+    Cached per design, in the process and in the user cache (it takes about 0.2 s)."""
+    from pathlib import Path
+
+    from auv_sim.common.cache import memo_json
+
     a, b, k0 = (np.ascontiguousarray(v, dtype=float) for v in (a, np.ravel(b), k0))
-    return _box(a.tobytes(), b.tobytes(), k0.tobytes(), float(tau_s), float(decay_per_s), len(k0)).copy()
+    key = repr((a.tolist(), b.tolist(), k0.tolist(), float(tau_s), float(decay_per_s)))
+
+    def compute():
+        return _box(a.tobytes(), b.tobytes(), k0.tobytes(), float(tau_s), float(decay_per_s), len(k0)).tolist()
+
+    try:
+        return np.array(memo_json("gain-boxes", key, compute, version=Path(__file__).read_bytes()))
+    except ValueError as e:
+        raise ValueError(str(e)) from None

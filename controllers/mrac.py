@@ -98,6 +98,7 @@ class MRAC(Controller):
                                   self.fin_limit_rad, self.period_s, st.actuator_tau_s)
         self.ref, self.P, self.Kx0, self.Ku0 = self.loop.ref, self.loop.P, self.loop.Kx0, self.loop.Ku0
         self.gain_box = None
+        self._proportional = bool(np.any(self.alpha_p))  # (a zero alpha_p changes nothing: skip its products)
         if st.bounds == "design":
             check_nonnegative(self.name, bounds_decay_per_s=st.bounds_decay_per_s)
             from .gain_bounds import design_box
@@ -106,6 +107,7 @@ class MRAC(Controller):
                 self.gain_box = design_box(model.A, model.B[:, 0], self.Kx0, st.actuator_tau_s, st.bounds_decay_per_s)
             except ValueError as e:
                 raise SettingsError(f"{self.name}: bounds = \"design\": {e}") from None
+            self._box_lo = -self.gain_box
         self.reset()
 
     def reset(self) -> None:
@@ -214,10 +216,10 @@ class MRAC(Controller):
                 self.Kx_i = np.clip(self.Kx_i, -bx, bx)
                 self.kb = min(max(self.kb, -self.fin_limit_rad), self.fin_limit_rad)
             if self.gain_box is not None:
-                self.Kx_i = np.clip(self.Kx_i, -self.gain_box, self.gain_box)
+                self.Kx_i = np.minimum(np.maximum(self.Kx_i, self._box_lo), self.gain_box)
                 self.kb = min(max(self.kb, -self.fin_limit_rad), self.fin_limit_rad)
         kx = self.Kx0 + self.Kx_i
-        if adapt:
+        if adapt and self._proportional:
             kx = kx - y_e * (self.alpha_p @ phi)
             if st.law == "paper":
                 kx = kx - y_e * (self.alpha @ phi)
