@@ -80,6 +80,11 @@ def build_controller(sc: Scenario, model: linear.LinearModel):
                                                                                    ctrl.name)
     except InputError as e:
         raise ScenarioError(f"{sc.where}: [controller] {e}") from None
+    if sc.controller["prefilter"] == "reference":  # every controller the same filter: the design's default
+        from controllers.prefilter import Prefiltered
+
+        common = reference_settings("prefilter", None).build(model, ctrl.fin_limit_rad, "prefilter")
+        ctrl = Prefiltered(ctrl, common.Am, common.Bm)
     try:
         control_substeps(ctrl.period_s, sc.physics_timestep_s)
     except ValueError:
@@ -149,7 +154,8 @@ def _batch_key(sc: Scenario):
 
     if not native.available()[0]:
         return None
-    return (sc.controller["name"], repr(sorted(sc.controller["settings"].items())), sc.plant["fin_limit_deg"],
+    return (sc.controller["name"], sc.controller["prefilter"], repr(sorted(sc.controller["settings"].items())),
+            sc.plant["fin_limit_deg"],
             sc.physics_timestep_s, int(round(sc.duration_s / sc.physics_timestep_s)))
 
 

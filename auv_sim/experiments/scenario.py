@@ -28,7 +28,7 @@ SCHEMA: dict[str, dict[str, Any]] = {
     "plant": {"kind": "nonlinear", "coefficients": "prestero-appb", "scale": {}, "overrides": {}, "start": "trim",
               "design": "auto", "fin_time_constant_s": 0.1, "fin_rate_limit_deg_s": None,
               "fin_limit_deg": None, "backend": "auto", "heading_hold": True, "start_depth_m": DEFAULT_START_DEPTH_M},
-    "controller": {"name": "mrac", "settings": {}},
+    "controller": {"name": "mrac", "settings": {}, "prefilter": "none"},
     "command": {"kind": "step", "size_m": 2.0, "time_s": 0.0, "rate_m_s": 0.2, "steps": []},
     "disturbance": {"sine_amplitude_deg": 0.0, "sine_frequency_rad_s": 0.4, "sine_where": "fin",
                     "noise_depth_m": 0.0, "noise_pitch_deg": 0.0, "current_ned_mps": [0.0, 0.0, 0.0]},
@@ -200,6 +200,7 @@ def parse(doc: Mapping[str, Any], path: Path | None = None) -> Scenario:
 
     c.string("controller", "name", ctrl["name"])
     c.table("controller", "settings", ctrl["settings"])
+    c.choice("controller", "prefilter", ctrl["prefilter"], ("none", "reference"))
 
     c.choice("command", "kind", cmd["kind"], ("step", "ramp", "sequence"))
     size = c.number("command", "size_m", cmd["size_m"])
