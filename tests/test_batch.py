@@ -57,13 +57,14 @@ def test_an_episode_is_the_same_in_any_batch(name):
 @pytest.mark.parametrize("name, duration_s, tol", [
     ("pid-step", 60.0, 0.0),      # the same operations in the same order: identical
     ("lqr-step", 60.0, 0.0),
-    ("mrac-step", 20.0, 1e-9),    # NumPy's dot against ordered sums: rounding only
-    ("nn-mrac-step", 20.0, 1e-9),
+    ("mrac-step", 60.0, 1e-9),    # NumPy's dot against ordered sums: rounding only (7e-13 measured)
+    ("nn-mrac-step", 60.0, 1e-9),
 ])
 def test_a_batch_agrees_with_the_one_at_a_time_loop(name, duration_s, tol):
-    """Batched against run_scenario. MRAC and NN-MRAC sum their small products in another order
-    (BLAS dot against controllers.base.rowdot); without heading hold the yaw departure and their fin
-    chatter amplify that rounding (1e-10 at 25 s, 1e-2 at 60 s measured), so their horizon is 20 s."""
+    """Batched against run_scenario, 60 s. MRAC and NN-MRAC sum their small products in another order
+    (BLAS dot against controllers.base.rowdot). In 0.2.0 the yaw departure and the old law's fin
+    chatter amplified that rounding to 1e-2 m by 60 s; with the heading hold and the bounded law it
+    stays below 1e-12."""
     scs = episodes(name, duration_s, scales=SCALES[:3])
     for sc, b in zip(scs, run_scenarios(scs)):
         same(run_scenario(sc), b, tol)

@@ -77,3 +77,24 @@ def test_published_buoyancy_leaves_no_rise_authority():
     cs = C.load()
     t = level_trim(cs)
     assert abs(t.fin_rad) > 0.9 * cs.fin_limit_rad
+
+
+@pytest.mark.parametrize("name, frozen", [
+    ("mrac", {"alpha": 1e-12, "beta": 1e-12, "bias_gain": 0.0, "feedforward": 0.0}),
+    ("nn-mrac", {"gamma": 1e-12}),
+])
+def test_adaptation_rejects_the_sinusoid_where_frozen_gains_do_not(name, frozen):
+    """The paper's sinusoid on the nonlinear plant for 120 s: the adaptive controller's late error
+    (after 30 s) is under half that of the same controller with its adaptation removed (MRAC
+    measured 0.024 against 0.60 m; NN-MRAC's trained network alone leaves the envelope). Checked by
+    hand to fail with the adaptation's sign flipped (MRAC: it leaves the envelope at 18.6 s).
+    (The band test above cannot tell: its band comes from the same controller's linear twin.)"""
+    sc = S.load(f"{name}-step").with_changes(disturbance=SINE, scenario={"duration_s": 120.0})
+    adaptive = run_scenario(sc)
+    assert adaptive.status == "ok", adaptive.error
+    fixed = run_scenario(sc.with_changes(controller={"settings": frozen}))
+    err = late_error(adaptive, 30.0)
+    if fixed.status == "ok":
+        assert err < 0.5 * late_error(fixed, 30.0)
+    else:
+        assert fixed.status in ("left-envelope", "diverged", "broached")
