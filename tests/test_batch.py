@@ -117,3 +117,19 @@ def test_the_looped_fallback_is_each_controllers_own_step():
         assert np.array_equal(vec.control(k * 0.02, x, cmd), looped.control(k * 0.02, x, cmd))
     for p in parts:
         p.plant.close()
+
+
+def test_big_batches_are_split_by_memory(monkeypatch):
+    """A group whose log would pass MAX_BATCH_ROWS runs as several batches, with the same results."""
+    from auv_sim.experiments import experiment
+
+    scs = episodes("pid-step", 20.0, scales=SCALES[:3])
+    whole = run_scenarios(scs)
+    monkeypatch.setattr(experiment, "MAX_BATCH_ROWS", 2 * 2001)  # two 20 s vehicles per batch
+    calls = []
+    real = experiment._run_batch
+    monkeypatch.setattr(experiment, "_run_batch", lambda s, *a: calls.append(len(s)) or real(s, *a))
+    split = run_scenarios(scs)
+    assert calls == [2, 1]
+    for a, b in zip(whole, split):
+        same(a, b)

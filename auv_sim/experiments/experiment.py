@@ -17,6 +17,8 @@ from .scenario import Scenario, ScenarioError, design_coefficients, plant_coeffi
 
 # Exit status of a run that diverged or left its envelope (bad input is 2, an interrupt 128 + signal).
 EXIT_RUN_FAILED = 1
+# The most log rows (physics steps x vehicles) one batch holds: 2e6 rows of 16 doubles are 256 MB.
+MAX_BATCH_ROWS = 2_000_000
 
 
 @dataclass
@@ -140,9 +142,12 @@ def run_scenarios(scenarios: list[Scenario], *, batch: bool = True,
             out[i] = run_scenario(sc, record_path=paths[i], with_margins=with_margins)
         else:
             groups.setdefault(key, []).append(i)
-    for idx in groups.values():
-        for i, exp in zip(idx, _run_batch([scenarios[i] for i in idx], [paths[i] for i in idx], with_margins)):
-            out[i] = exp
+    for key, idx in groups.items():
+        per_batch = max(1, MAX_BATCH_ROWS // (key[-1] + 1))  # a batch's log: rows x vehicles x 128 bytes
+        for k in range(0, len(idx), per_batch):
+            part = idx[k:k + per_batch]
+            for i, exp in zip(part, _run_batch([scenarios[i] for i in part], [paths[i] for i in part], with_margins)):
+                out[i] = exp
     return out  # type: ignore[return-value]
 
 
