@@ -107,7 +107,3 @@ def margins(a, b, k_x, k_int: float = 0.0, tau_s: float = 0.1) -> Margins:
             pm, wc = p, wi
         dm = min(dm, lag / wi)
     return Margins(gm, pm, dm, wc)
-
-
-def _cross(y0: float, y1: float, level: float) -> float:
-    return 0.0 if y1 == y0 else (level - y0) / (y1 - y0)

@@ -15,7 +15,7 @@ import numpy as np
 
 from ..common.interrupts import deferred_signals, raise_if_interrupted
 from ..vehicle.batch import PlantBatch
-from .closed_loop import ClosedLoopDiverged, Envelope, _check_log, _fin_moment, _result, control_substeps
+from .closed_loop import ClosedLoopDiverged, Envelope, _check_log, _result, apply_sine_input, control_substeps
 from .signals import DepthCommand, Disturbances
 
 
@@ -57,10 +57,7 @@ def run_closed_loop_batch(plants, controllers, commands: list[DepthCommand], dur
     surface = np.array([e.surface for e in envelopes])
     quiet = [d.is_quiet() for d in disturbances]
     for p, d in zip(plants, disturbances):
-        where = d.sine_where if d.sine_amplitude_deg else "none"
-        where = "none" if where == "measurement" else where
-        moment = _fin_moment(p) if where == "pitch-moment" else 0.0
-        p.set_sine_input(math.radians(d.sine_amplitude_deg), d.sine_frequency_rad_s, where, moment)
+        apply_sine_input(p, d)
     active = np.ones(nb, dtype=bool)
     logged = np.zeros(nb, dtype=int)  # rows fully written, per vehicle
     steps = np.zeros(nb, dtype=int)  # control steps taken, per vehicle

@@ -113,11 +113,7 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
     u_log = np.full(n_ctrl, np.nan)  # the controller's command, held over its period
     ref_log = np.full(n_ctrl, np.nan)
     tele_rows: list[dict[str, float]] = []  # the controller's telemetry, one dict per control step
-    where = disturbances.sine_where if disturbances.sine_amplitude_deg else "none"
-    if where == "measurement":
-        where = "none"
-    plant.set_sine_input(math.radians(disturbances.sine_amplitude_deg), disturbances.sine_frequency_rad_s, where,
-                         _fin_moment(plant) if where == "pitch-moment" else 0.0)
+    apply_sine_input(plant, disturbances)
     logged, j = 0, 0  # rows fully written, control steps taken
     lo = hi = 0.0  # lowest and highest depth commanded so far (relative to the start)
     max_err, max_pitch, surface = envelope.max_depth_error_m, envelope.max_pitch_rad, envelope.surface
@@ -240,8 +236,16 @@ def reference_depths(reference, command: np.ndarray, dt: float) -> np.ndarray:
     return zoh_response(phi, gam, command)[:, 2]
 
 
-def _fin_moment(plant) -> float:
-    """Pitch moment (N*m) per radian of stern plane at U: M_ds of the plant's coefficient set."""
-    from ..vehicle.linear import depth_plane_derivatives
+def apply_sine_input(plant, disturbances: Disturbances) -> None:
+    """Give the plant the disturbances' sinusoid, stepped with it at every physics step: on the fin
+    command, or as the pitch moment that much fin gives (M_ds of the plant's set at U); on the
+    measurement it is the controller's input, not the plant's (Disturbances.measure)."""
+    where = disturbances.sine_where if disturbances.sine_amplitude_deg else "none"
+    where = "none" if where == "measurement" else where
+    moment = 0.0
+    if where == "pitch-moment":
+        from ..vehicle.linear import depth_plane_derivatives
 
-    return depth_plane_derivatives(plant.coefficients)["M_ds"]
+        moment = depth_plane_derivatives(plant.coefficients)["M_ds"]
+    plant.set_sine_input(math.radians(disturbances.sine_amplitude_deg), disturbances.sine_frequency_rad_s, where,
+                         moment)

@@ -39,10 +39,10 @@ from dm_control.suite import base
 from dm_control.utils import containers, rewards
 from dm_env import specs
 
+from ..experiments.closed_loop import apply_sine_input
 from ..experiments.experiment import build_plant
 from ..experiments.scenario import Scenario, load, plant_coefficients
 from ..experiments.signals import DepthCommand
-from ..vehicle.linear import depth_plane_derivatives
 from ..vehicle.plant import PlantDiverged
 
 CONTROL_TIMESTEP_S = 0.02
@@ -130,10 +130,7 @@ class DepthTask(base.Task):
         physics.plant.current_ned_mps = self.scenario.disturbance.current_ned_mps
         self.command = self.scenario.command
         self.draw(physics)
-        d = self.scenario.disturbance
-        where = d.sine_where if d.sine_amplitude_deg else "none"
-        moment = depth_plane_derivatives(physics.plant.coefficients)["M_ds"] if where == "pitch-moment" else 0.0
-        physics.plant.set_sine_input(math.radians(d.sine_amplitude_deg), d.sine_frequency_rad_s, where, moment)
+        apply_sine_input(physics.plant, self.scenario.disturbance)
         physics.reset()
         super().initialize_episode(physics)
 
