@@ -5,33 +5,22 @@ the gains, but never to where the frozen loop on the design model would be unsta
 
 from __future__ import annotations
 
-import functools
 import itertools
+from pathlib import Path
 
 import numpy as np
 
+from auv_sim.common.cache import memo_json
 
-def frozen_loop(a: np.ndarray, b: np.ndarray, k: np.ndarray, tau_s: float) -> np.ndarray:
-    """The closed loop's matrix over [x, fin] for u = k x through a first-order fin lag tau_s."""
-    n = len(k)
-    m = np.zeros((n + 1, n + 1))
-    m[:n, :n] = a
-    m[:n, n] = b
-    if tau_s > 0:
-        m[n, :n] = k / tau_s
-        m[n, n] = -1.0 / tau_s
-        return m
-    return a + np.outer(b, k)
+from .margins import frozen_loop
 
 
 def _stable(a, b, k, tau_s, decay):
     return np.linalg.eigvals(frozen_loop(a, b, k, tau_s)).real.max() < -decay
 
 
-@functools.lru_cache(maxsize=64)
-def _box(a_bytes, b_bytes, k_bytes, tau_s, decay, n):
-    a = np.frombuffer(a_bytes).reshape(n, n)
-    b, k0 = np.frombuffer(b_bytes), np.frombuffer(k_bytes)
+def _box(a, b, k0, tau_s, decay):
+    n = len(k0)
     if not _stable(a, b, k0, tau_s, decay):
         raise ValueError(f"the loop with the ideal gains K(0) does not decay at {decay} 1/s on the design model")
     half = np.zeros(n)
@@ -60,18 +49,10 @@ def _box(a_bytes, b_bytes, k_bytes, tau_s, decay, n):
 def design_box(a: np.ndarray, b: np.ndarray, k0: np.ndarray, tau_s: float, decay_per_s: float) -> np.ndarray:
     """Half-widths h: every K with |K - K(0)| <= h (per entry) keeps the frozen loop's slowest
     eigenvalue below -decay_per_s (checked at the box's corners and 400 seeded points inside).
-    Cached per design, in the process and in the user cache (it takes about 0.2 s)."""
-    from pathlib import Path
-
-    from auv_sim.common.cache import memo_json
-
+    Cached per design in the user cache (it takes about 0.2 s); a ValueError where K(0) itself
+    does not decay that fast."""
     a, b, k0 = (np.ascontiguousarray(v, dtype=float) for v in (a, np.ravel(b), k0))
     key = repr((a.tolist(), b.tolist(), k0.tolist(), float(tau_s), float(decay_per_s)))
-
-    def compute():
-        return _box(a.tobytes(), b.tobytes(), k0.tobytes(), float(tau_s), float(decay_per_s), len(k0)).tolist()
-
-    try:
-        return np.array(memo_json("gain-boxes", key, compute, version=Path(__file__).read_bytes()))
-    except ValueError as e:
-        raise ValueError(str(e)) from None
+    value = memo_json("gain-boxes", key, lambda: _box(a, b, k0, float(tau_s), float(decay_per_s)).tolist(),
+                      version=Path(__file__).read_bytes())
+    return np.array(value)

@@ -57,6 +57,16 @@ def loop(a: np.ndarray, b: np.ndarray, k_x: np.ndarray, k_int: float = 0.0, tau_
     return aa, bb, cc
 
 
+def frozen_loop(a: np.ndarray, b: np.ndarray, k: np.ndarray, tau_s: float = 0.1) -> np.ndarray:
+    """The closed loop's matrix over [x, fin] for u = k x through the fin lag: :func:`loop` closed."""
+    a, b, k = np.asarray(a, float), np.ravel(b).astype(float), np.asarray(k, float)
+    if tau_s <= 0:
+        return a + np.outer(b, k)
+    aa, _, _ = loop(a, b, k, 0.0, tau_s)
+    aa[-1, :len(k)] = k / tau_s
+    return aa
+
+
 def frequency_response(aa, bb, cc, omega=OMEGA) -> np.ndarray:
     """L(j omega) = cc (j omega I - aa)^-1 bb (one batched solve; the integrators make aa defective,
     so no eigen-decomposition)."""
