@@ -25,8 +25,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import (Controller, ControllerBatch, DEFAULT_RATE_HZ, SettingsError, check_choice, check_positive, matvec,
-                   rowdot)
+from .base import (Controller, ControllerBatch, DEFAULT_RATE_HZ, SettingsError, check_choice, check_nonnegative,
+                   check_positive, matvec, rowdot)
 from .reference_loop import ReferenceLoop, ReferenceLoopBatch
 from .reference_model import reference_settings
 
@@ -83,8 +83,7 @@ class NNMRAC(Controller):
         check_choice(self.name, "inputs", st.inputs, tuple(INPUTS))
         check_choice(self.name, "saturation", st.saturation, ("none", "freeze", "hedge"))
         check_positive(self.name, gamma=st.gamma, hidden=st.hidden)
-        if isinstance(st.normalise, bool) or not st.normalise >= 0:
-            raise SettingsError(f"{self.name}: setting 'normalise' must be >= 0, got {st.normalise!r}")
+        check_nonnegative(self.name, normalise=st.normalise)
         if st.projection is not None:
             check_positive(self.name, projection=st.projection)
         self.loop = ReferenceLoop(self.name, model, reference_settings(self.name, st.reference), st.q,

@@ -84,11 +84,7 @@ def design(cs: CoefficientSet, *, max_error_deg: float = 1.0, integral_time_s: f
 
     if cs.kind == "linear":
         raise ValueError(f"heading hold needs a nonlinear coefficient set, got linear set {cs.name!r}")
-    a3, b3 = yaw_plane(cs)
-    a = np.zeros((4, 4))
-    a[:3, :3] = a3
-    a[3, 2] = 1.0
-    b = np.vstack((b3, [[0.0]]))
+    a, b = _with_heading_integral(*yaw_plane(cs), psi=2)
     lim = cs.fin_limit_rad if rudder_limit_rad is None else rudder_limit_rad
     e_max = math.radians(max_error_deg)
     q = np.diag([0.0, 0.0, 1.0 / e_max**2, 1.0 / (e_max * integral_time_s) ** 2])
@@ -98,14 +94,19 @@ def design(cs: CoefficientSet, *, max_error_deg: float = 1.0, integral_time_s: f
     return HeadingGains(*(float(v) for v in k), rudder_limit_rad=float(lim), heading_ref_rad=heading_ref_rad)
 
 
+def _with_heading_integral(a: np.ndarray, b: np.ndarray, psi: int) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) with the integral of heading (state ``psi``) appended as the last state."""
+    n = a.shape[0]
+    aa = np.zeros((n + 1, n + 1))
+    aa[:n, :n] = a
+    aa[n, psi] = 1.0
+    return aa, np.vstack((b, [[0.0]]))
+
+
 def closed_loop_poles(cs: CoefficientSet, gains: HeadingGains) -> np.ndarray:
     """Eigenvalues of the autopilot (feeding back v, r, psi and its integral) on the whole lateral
     model, roll included: the check that leaving roll out of the design was safe."""
-    a5, b5 = lateral(cs)
-    a = np.zeros((6, 6))
-    a[:5, :5] = a5
-    a[5, 4] = 1.0
-    b = np.vstack((b5, [[0.0]]))
+    a, b = _with_heading_integral(*lateral(cs), psi=4)
     k = np.array([[gains.k_v, 0.0, gains.k_r, 0.0, gains.k_psi, gains.k_i]])
     return np.linalg.eigvals(a - b @ k)
 
