@@ -55,7 +55,7 @@ def run_closed_loop_batch(plants, controllers, commands: list[DepthCommand], dur
     max_err = np.array([e.max_depth_error_m for e in envelopes])
     max_pitch = np.array([e.max_pitch_rad for e in envelopes])
     surface = np.array([e.surface for e in envelopes])
-    quiet = [d.is_quiet() for d in disturbances]
+    noisy = [b for b, d in enumerate(disturbances) if not d.is_quiet()]  # measured through Disturbances.measure
     for p, d in zip(plants, disturbances):
         apply_sine_input(p, d)
     active = np.ones(nb, dtype=bool)
@@ -86,7 +86,7 @@ def run_closed_loop_batch(plants, controllers, commands: list[DepthCommand], dur
             t = float(rows[0, 0])
             truth = depth_planes(rows)
             truth[:, 2] -= start
-            x = truth if all(quiet) else truth.copy()
+            x = truth.copy() if noisy else truth
             cmd = np.empty(nb)
             for c, idx in command_groups:  # every vehicle's clock is the same: one dt, reset to 0
                 cmd[idx] = float(c(t))
@@ -94,8 +94,8 @@ def run_closed_loop_batch(plants, controllers, commands: list[DepthCommand], dur
             for b in (np.flatnonzero(bad) if bad.any() else ()):
                 stop(b, ClosedLoopDiverged(f"non-finite state or command at t = {t:.3f} s: [w q z theta] = "
                                            f"{truth[b].tolist()}, command {cmd[b]}"), k + 1)
-            for b in range(nb):
-                if not quiet[b] and active[b]:
+            for b in noisy:
+                if active[b]:
                     x[b] = disturbances[b].measure(x[b], float(rows[b, 0]))
             u = cbatch.control(t, x, cmd)
             bad = active & ~np.isfinite(u)
@@ -115,9 +115,9 @@ def run_closed_loop_batch(plants, controllers, commands: list[DepthCommand], dur
             if k == n or not active.any():
                 break
             dz, theta = truth[:, 2], truth[:, 3]
-            out = active & ((np.abs(theta) > max_pitch) | (lo - dz > max_err) | (dz - hi > max_err)
-                            | (surface & (dz + start < 0.0)))
-            for b in (np.flatnonzero(out) if out.any() else ()):
+            left = active & ((np.abs(theta) > max_pitch) | (lo - dz > max_err) | (dz - hi > max_err)
+                             | (surface & (dz + start < 0.0)))
+            for b in (np.flatnonzero(left) if left.any() else ()):
                 found = _check_log(plants[b], raw[:logged[b], b], commands[b], start[b], envelopes[b])
                 if found is not None:
                     i, message, kind = found
