@@ -133,3 +133,12 @@ def test_big_batches_are_split_by_memory(monkeypatch):
     assert calls == [2, 1]
     for a, b in zip(whole, split):
         same(a, b)
+
+
+def test_noisy_members_measure_as_alone():
+    """Sensor noise (seeded per scenario) in a batch with a quiet member: PID, the same bits as alone."""
+    noisy = load("pid-step").with_changes(scenario={"duration_s": 20.0},
+                                          disturbance={"noise_depth_m": 0.02, "noise_pitch_deg": 0.2})
+    scs = [noisy, noisy.with_changes(scenario={"seed": 5}), load("pid-step").with_changes(scenario={"duration_s": 20.0})]
+    for sc, b in zip(scs, run_scenarios(scs)):
+        same(run_scenario(sc), b)
