@@ -24,7 +24,7 @@ _API = {
     "linear_model": ("auv_sim.vehicle.linear", "from_coefficients"),
     "level_trim": "auv_sim.vehicle.trim", "run_openloop": "auv_sim.vehicle.openloop",
     # controllers
-    "make_controller": "controllers", "available_controllers": "controllers",
+    "make_controller": "auv_sim.controllers", "available_controllers": "auv_sim.controllers",
     # experiments
     "load_scenario": ("auv_sim.experiments.scenario", "load"), "Scenario": "auv_sim.experiments.scenario",
     "run_scenario": "auv_sim.experiments.experiment", "run_closed_loop": "auv_sim.experiments.closed_loop",

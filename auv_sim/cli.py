@@ -189,7 +189,7 @@ def _cmd_openloop(args) -> int:
 
 
 def _cmd_list(args) -> int:
-    from controllers import available_controllers
+    from auv_sim.controllers import available_controllers
 
     from .experiments.scenario import available_scenarios
     from .vehicle import coefficients
@@ -208,7 +208,7 @@ def _cmd_design(args) -> int:
 
     import numpy as np
 
-    from controllers import reference_model as ref
+    from auv_sim.controllers import reference_model as ref
 
     from .vehicle import linear
 

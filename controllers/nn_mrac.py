@@ -19,6 +19,7 @@ hidden layer, online law), "both" (trained weights, then the online law; default
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -39,7 +40,7 @@ INPUTS = {"paper": 3, "paper+state": 6}
 def weights_path(model) -> Path:
     """Default weights file for a design model: one per coefficient set."""
     name = model.coefficients.name if model.coefficients is not None else "custom"
-    return WEIGHTS_DIR / f"nn_mrac-{name}.pt"
+    return WEIGHTS_DIR / f"nn_mrac-{name}.npz"
 
 
 _SCALES = {n: FEATURE_SCALES[:n].copy() for n in (3, 6)}
@@ -58,7 +59,7 @@ class NNMRACSettings:
     mode: str = "both"            # "offline", "online" or "both"
     inputs: str = "paper"         # "paper" ([z, z_m - z, u_m]) or "paper+state"
     hidden: int = 10              # hidden units (used when no weights file is loaded: mode "online")
-    weights: str | None = None    # path to a .pt file; default controllers/weights/nn_mrac-<set>.pt
+    weights: str | None = None    # path to a .npz file; default controllers/weights/nn_mrac-<set>.npz
     gamma: float = 1.0            # online adaptation gain Gamma (scalar x identity)
     q: object = 1.0               # Q of P A_m + A_m^T P = -Q
     projection: float | None = 0.5   # bound on |w - w(0)| (2-norm) of the output layer (None: off)
@@ -222,16 +223,17 @@ class NNMRACBatch(ControllerBatch):
 
 
 def load_weights(path: Path, model, inputs: str, owner: str):
-    """(W1, b1, w_out_with_bias, meta) from a weights file, checked against the design model."""
-    import torch
-
+    """(W1, b1, w_out_with_bias, meta) from a weights file (.npz, read by NumPy: no torch needed),
+    checked against the design model."""
     if not path.exists():
         raise SettingsError(f"{owner}: weights file {path} not found; train it with "
                             f"'python scripts/train_nn_mrac.py' (or use mode = \"online\")")
     try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-        meta, sd = blob["meta"], blob["state_dict"]
-        shapes = {k: tuple(sd[k].shape) for k in ("hidden.weight", "hidden.bias", "out.weight")}
+        with np.load(path, allow_pickle=False) as blob:
+            meta = json.loads(str(blob["meta_json"]))
+            sd = {k: np.asarray(blob[k.replace(".", "_")], dtype=np.float64)
+                  for k in ("hidden.weight", "hidden.bias", "out.weight")}
+        shapes = {k: v.shape for k, v in sd.items()}
         meta["inputs"], meta["design_A"], meta["design_source"]
     except Exception as e:  # noqa: BLE001 - any failure to read it means it is not a weights file of ours
         raise SettingsError(f"{owner}: {path} is not an auv-sim NN-MRAC weights file "
@@ -245,7 +247,11 @@ def load_weights(path: Path, model, inputs: str, owner: str):
     if a.shape != model.A.shape or not np.allclose(a, model.A, rtol=1e-9, atol=1e-12):
         raise SettingsError(f"{owner}: {path} was trained for design model {meta['design_source']!r}, not "
                             f"{model.source!r}; retrain with 'python scripts/train_nn_mrac.py'")
-    w1 = sd["hidden.weight"].double().numpy()
-    b1 = sd["hidden.bias"].double().numpy()
-    w2 = np.append(sd["out.weight"].double().numpy().ravel(), 0.0)  # the output bias is adapted online only
-    return w1, b1, w2, meta
+    w2 = np.append(sd["out.weight"].ravel(), 0.0)  # the output bias is adapted online only
+    return sd["hidden.weight"], sd["hidden.bias"], w2, meta
+
+
+def save_weights(path: Path, w1: np.ndarray, b1: np.ndarray, w_out: np.ndarray, meta: dict) -> None:
+    """Write a weights file that :func:`load_weights` reads: float32 layers and the metadata as JSON."""
+    np.savez(path, meta_json=np.array(json.dumps(meta)), hidden_weight=np.asarray(w1, np.float32),
+             hidden_bias=np.asarray(b1, np.float32), out_weight=np.asarray(w_out, np.float32).reshape(1, -1))

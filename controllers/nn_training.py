@@ -18,14 +18,19 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-import torch
-from torch import nn
+
+try:
+    import torch
+    from torch import nn
+except ImportError:  # training alone needs torch; running NN-MRAC reads the .npz weights with NumPy
+    raise ImportError("training NN-MRAC needs torch: pip install 'auv-sim[nn]' "
+                      "--extra-index-url https://download.pytorch.org/whl/cpu") from None
 
 from auv_sim.common.atomic import atomic_path
 from auv_sim.vehicle.linear import LinearModel, from_coefficients, zoh
 
 from .hedging import hedge_lag_response
-from .nn_mrac import FEATURE_SCALES, INPUTS, NNMRAC, weights_path
+from .nn_mrac import FEATURE_SCALES, INPUTS, NNMRAC, save_weights, weights_path
 
 
 class DepthMLP(nn.Module):
@@ -230,6 +235,8 @@ def train(cfg: TrainingConfig = TrainingConfig(), out: Path | None = None, show_
             "rms_tracking_error_untrained_m": rms(track0),
             "rate_hz": ctrl.rate_hz, "regularisation": cfg.regularisation, "horizon_s": cfg.horizon_s}
     path = out if out is not None else weights_path(design)
+    sd = {k: v.detach().numpy() for k, v in net.state_dict().items()}
     with atomic_path(path) as tmp:
-        torch.save({"state_dict": {k: v.float() for k, v in net.state_dict().items()}, "meta": meta}, tmp)
+        with open(tmp, "wb") as f:  # a file object: np.savez would append ".npz" to a bare temporary name
+            save_weights(f, sd["hidden.weight"], sd["hidden.bias"], sd["out.weight"], meta)
     return path, meta

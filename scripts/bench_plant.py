@@ -70,8 +70,8 @@ else:  # the closed loop alone, built the way run_scenario builds it (the same i
     from auv_sim.experiments import scenario as S
     from auv_sim.experiments.closed_loop import run_closed_loop
     from auv_sim.experiments.experiment import build_plant, design_model
-    from controllers import make_controller
-    from controllers.reference_model import reference_settings
+    from auv_sim.controllers import make_controller
+    from auv_sim.controllers.reference_model import reference_settings
     sc = S.load(what)
     model = design_model(sc)
     settings = dict(sc.controller["settings"])

@@ -1,4 +1,4 @@
-"""Train the NN-MRAC network(s) by Levenberg-Marquardt and write nn_mrac-<set>.pt files.
+"""Train the NN-MRAC network(s) by Levenberg-Marquardt and write nn_mrac-<set>.npz files.
 
 Run: python scripts/train_nn_mrac.py [--design SET ...] [--iterations N] [--seed S] [--out DIR]
 One weights file per design model; the defaults train both the linear-plant design (Prestero
@@ -11,8 +11,8 @@ import argparse
 from pathlib import Path
 
 from auv_sim.common.atomic import output_folder
-from controllers.nn_mrac import weights_path
-from controllers.nn_training import TrainingConfig, train
+from auv_sim.controllers.nn_mrac import weights_path
+from auv_sim.controllers.nn_training import TrainingConfig, train
 from auv_sim.vehicle.linear import from_coefficients
 
 

@@ -248,11 +248,14 @@ def test_missing_output_folder_is_created(tmp_path, capsys, monkeypatch):
 
 
 @pytest.mark.parametrize("make, match", [
-    (lambda p: p.write_bytes(b"not a torch file at all"), r"is not an auv-sim NN-MRAC weights file"),
-    (lambda p: __import__("torch").save({"x": 1}, p), r"is not an auv-sim NN-MRAC weights file .*KeyError"),
+    (lambda p: p.write_bytes(b"not a weights file at all"), r"is not an auv-sim NN-MRAC weights file"),
+    (lambda p: p.write_bytes(__import__("zipfile").ZipFile(p, "w").close() or p.read_bytes()),
+     r"is not an auv-sim NN-MRAC weights file"),
+    (lambda p: open(p, "wb").write(b"") if False else __import__("numpy").savez(open(p, "wb"), x=[1]),
+     r"is not an auv-sim NN-MRAC weights file .*KeyError"),
 ])
 def test_weights_file_that_is_not_ours(tmp_path, capsys, make, match):
-    w = tmp_path / "w.pt"
+    w = tmp_path / "w.npz"
     make(w)
     p = scenario(tmp_path, f"[controller]\nname = 'nn-mrac'\n[controller.settings]\nweights = '{w}'\n")
     assert_refused(capsys, ["run", p], re.escape(str(p)), re.escape(str(w)), match)

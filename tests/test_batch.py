@@ -7,7 +7,7 @@ import pytest
 
 from auv_sim.experiments.experiment import run_scenario, run_scenarios
 from auv_sim.experiments.scenario import load
-from controllers.base import LoopedBatch
+from auv_sim.controllers.base import LoopedBatch
 
 SCALES = (0.7, 1.3, 1.0, 0.85, 1.17)
 

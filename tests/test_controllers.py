@@ -10,8 +10,8 @@ from auv_sim.vehicle import linear
 from auv_sim.experiments.closed_loop import run_closed_loop
 from auv_sim.vehicle.linear_plant import LinearPlant
 from auv_sim.experiments.signals import DepthCommand, Disturbances
-from controllers import SettingsError, available_controllers, make_controller
-from controllers.nn_mrac import NNMRAC
+from auv_sim.controllers import SettingsError, available_controllers, make_controller
+from auv_sim.controllers.nn_mrac import NNMRAC
 
 NOMINAL = linear.from_coefficients("prestero-table-9.3")
 PLUS30 = linear.from_coefficients("prestero-table-9.3", scale={"hydrodynamic": 1.3})
@@ -107,11 +107,11 @@ def test_nn_mrac_offline_weights_load_and_track():
 
 
 def test_nn_mrac_trains_on_a_small_seeded_dataset(tmp_path):
-    from controllers.nn_training import TrainingConfig, train
+    from auv_sim.controllers.nn_training import TrainingConfig, train
 
     cfg = TrainingConfig(scales=(1.0, 1.3), disturbances=("none",), horizon_s=3.0, iterations=3, hidden=4)
-    p1, m1 = train(cfg, tmp_path / "a.pt", show_progress=False)
-    p2, m2 = train(cfg, tmp_path / "b.pt", show_progress=False)
+    p1, m1 = train(cfg, tmp_path / "a.npz", show_progress=False)
+    p2, m2 = train(cfg, tmp_path / "b.npz", show_progress=False)
     assert m1["loss_final"] < m1["loss_initial"]
     assert m1["loss_final"] == m2["loss_final"]  # seeded and reproducible
     c, r = run("nn-mrac", {"weights": str(p1), "hidden": 4}, PLUS30)

@@ -22,7 +22,7 @@ def test_wheel_runs_the_main_command_from_an_empty_folder(tmp_path):
     names = set(zipfile.ZipFile(wheel).namelist())
     for needed in ("auv_sim/models/remus100.xml", "auv_sim/models/assets/remus100_hull.obj",
                    "auv_sim/vehicle/coefficients/prestero-appb.toml", "auv_sim/experiments/scenarios/mrac-step.toml",
-                   "controllers/weights/nn_mrac-prestero-appb.pt", "auv_sim/vehicle/remus_native.c"):
+                   "auv_sim/controllers/weights/nn_mrac-prestero-appb.npz", "auv_sim/vehicle/remus_native.c"):
         assert needed in names, needed
     assert any(n.endswith("licenses/LICENSE") for n in names)
     inst = subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--target", str(target), str(wheel)],

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-LAYERS = {"auv_sim.common": 0, "auv_sim.models": 0, "auv_sim.vehicle": 1, "controllers": 2,
+LAYERS = {"auv_sim.common": 0, "auv_sim.models": 0, "auv_sim.vehicle": 1, "auv_sim.controllers": 2,
           "auv_sim.experiments": 3, "auv_sim.suite": 4, "auv_sim.cli": 4, "auv_sim": 5}
 
 
@@ -21,9 +21,9 @@ def layer(module: str) -> int | None:
 
 
 def project_modules():
-    for pkg in ("auv_sim", "controllers"):
+    for pkg, prefix in (("auv_sim", ()), ("controllers", ("auv_sim",))):  # controllers/ installs as auv_sim.controllers
         for path in sorted((ROOT / pkg).rglob("*.py")):
-            parts = path.relative_to(ROOT).with_suffix("").parts
+            parts = prefix + path.relative_to(ROOT).with_suffix("").parts
             name = ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
             yield name, path, parts[-1] == "__init__"
 

@@ -18,7 +18,7 @@ from auv_sim.experiments.signals import DepthCommand
 from auv_sim.vehicle import linear
 from auv_sim.vehicle.coefficients import resolve
 from auv_sim.vehicle.linear_plant import LinearPlant
-from controllers import make_controller
+from auv_sim.controllers import make_controller
 
 STEPS = ((10.0, 2.0), (70.0, 0.0), (130.0, 2.0), (190.0, 4.0), (250.0, 2.0))
 SEQUENCE = DepthCommand(kind="sequence", steps=STEPS)

@@ -11,8 +11,8 @@ control = pytest.importorskip("control")
 from auv_sim.experiments.experiment import run_scenario  # noqa: E402
 from auv_sim.experiments.scenario import load  # noqa: E402
 from auv_sim.vehicle import linear  # noqa: E402
-from controllers import make_controller  # noqa: E402
-from controllers.margins import loop, margins  # noqa: E402
+from auv_sim.controllers import make_controller  # noqa: E402
+from auv_sim.controllers.margins import loop, margins  # noqa: E402
 
 
 @pytest.mark.parametrize("design", ["prestero-table-9.3", "prestero-appb"])

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from auv_sim.vehicle import linear
-from controllers import reference_model as R
+from auv_sim.controllers import reference_model as R
 
 TABLE = linear.from_coefficients("prestero-table-9.3")
 

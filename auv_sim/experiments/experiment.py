@@ -70,8 +70,8 @@ def build_plant(sc: Scenario):
 def build_controller(sc: Scenario, model: linear.LinearModel):
     """The scenario's controller designed on ``model`` and its reference model; setting errors name
     the scenario file."""
-    from controllers import make_controller
-    from controllers.reference_model import reference_settings
+    from auv_sim.controllers import make_controller
+    from auv_sim.controllers.reference_model import reference_settings
 
     settings = dict(sc.controller["settings"])
     if sc.plant["fin_limit_deg"] and "fin_limit_deg" not in settings:
@@ -83,7 +83,7 @@ def build_controller(sc: Scenario, model: linear.LinearModel):
     except InputError as e:
         raise ScenarioError(f"{sc.where}: [controller] {e}") from None
     if sc.controller["prefilter"] == "reference":  # every controller the same filter: the design's default
-        from controllers.prefilter import Prefiltered
+        from auv_sim.controllers.prefilter import Prefiltered
 
         common = reference_settings("prefilter", None).build(model, ctrl.fin_limit_rad, "prefilter")
         ctrl = Prefiltered(ctrl, common.Am, common.Bm)

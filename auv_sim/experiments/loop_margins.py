@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from controllers.margins import margins
+from auv_sim.controllers.margins import margins
 
 GAIN_KEYS = ("K_w", "K_q", "K_z", "K_theta")  # an adaptive controller's current K_x in its telemetry
 EVERY_S = 1.0
