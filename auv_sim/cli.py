@@ -246,7 +246,9 @@ def _cmd_study(args) -> int:
 
 
 def _cmd_campaign(args) -> int:
-    from .experiments.campaign import Store, load_campaign, run_campaign
+    from .experiments.campaign import load_campaign
+    from .experiments.campaign_run import run_campaign
+    from .experiments.campaign_store import Store
 
     if args.action == "run":
         campaign = load_campaign(args.target)

@@ -39,7 +39,7 @@ def main() -> None:
     ap.add_argument("--backend", choices=["local", "ray"], default="local")
     ap.add_argument("--modes", nargs="+", choices=["batch", "single"], default=["batch"])
     args = ap.parse_args()
-    from auv_sim.experiments import campaign as C
+    from auv_sim.experiments import campaign as C, campaign_run as R, campaign_store as S
 
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
           f"{platform.python_version()}; {args.episodes} episodes x 60 s each, one BLAS thread\n")
@@ -50,16 +50,16 @@ def main() -> None:
             spec = Path(tmp) / f"{ctrl}.toml"
             spec.write_text(SPEC.format(ctrl=ctrl, episodes=args.episodes))
             campaign = C.load_campaign(spec)
-            C.run_campaign(campaign.__class__(**{**campaign.__dict__, "episodes": 4}), Path(tmp) / f"warm-{ctrl}",
+            R.run_campaign(campaign.__class__(**{**campaign.__dict__, "episodes": 4}), Path(tmp) / f"warm-{ctrl}",
                            progress=False)  # builds the library and the design cache first
             for w in args.workers:
                 for mode in args.modes:
                     out = Path(tmp) / f"{ctrl}-{w}-{mode}"
                     t0 = time.perf_counter()
-                    C.run_campaign(campaign, out, workers=w, progress=False, backend=args.backend,
+                    R.run_campaign(campaign, out, workers=w, progress=False, backend=args.backend,
                                    batch=mode == "batch")
                     wall = time.perf_counter() - t0
-                    status = C.Store(out).table().column("status").to_pylist()
+                    status = S.Store(out).table().column("status").to_pylist()
                     counts = ", ".join(f"{s} {status.count(s)}" for s in sorted(set(status)))
                     print(f"| {ctrl} | {args.backend} | {mode} | {w} | {wall:.1f} | {args.episodes / wall:.1f} | "
                           f"{counts} |", flush=True)

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from auv_sim.cli import main
-from auv_sim.experiments import campaign as C
+from auv_sim.experiments import campaign as C, campaign_run as R, campaign_store as S
 
 SPEC = """[campaign]
 name = "small"
@@ -36,7 +36,7 @@ def spec(tmp_path: Path, episodes: int = 4, text: str | None = None) -> Path:
 
 def rows(folder: Path) -> list[dict]:
     """The stored rows without wall time, NaN as a string (NaN != NaN would fail equal rows)."""
-    table = C.Store(folder).table()
+    table = S.Store(folder).table()
     return [{k: ("nan" if isinstance(v, float) and v != v else v) for k, v in r.items() if k != "wall_s"}
             for r in table.to_pylist()]
 
@@ -77,8 +77,8 @@ def test_draws_come_from_each_episodes_seed_sequence(tmp_path):
 
 def test_rows_do_not_depend_on_workers_or_chunks(tmp_path):
     c = C.load_campaign(spec(tmp_path, 4))
-    C.run_campaign(c, tmp_path / "one", workers=1, chunk=3, progress=False)
-    C.run_campaign(c, tmp_path / "two", workers=2, chunk=1, progress=False)
+    R.run_campaign(c, tmp_path / "one", workers=1, chunk=3, progress=False)
+    R.run_campaign(c, tmp_path / "two", workers=2, chunk=1, progress=False)
     a, b = rows(tmp_path / "one"), rows(tmp_path / "two")
     assert len(a) == 8 and a == b
     assert {r["status"] for r in a} <= set(C.STATUSES) and {r["controller"] for r in a} == {"pid", "lqr"}
@@ -96,11 +96,11 @@ def test_a_different_spec_is_refused_in_the_same_folder(tmp_path, capsys):
 def test_resume_after_sigkill_ends_with_the_rows_of_an_uninterrupted_run(tmp_path):
     p = spec(tmp_path, 12)
     full = tmp_path / "full"
-    C.run_campaign(C.load_campaign(p), full, workers=1, chunk=2, progress=False)
+    R.run_campaign(C.load_campaign(p), full, workers=1, chunk=2, progress=False)
     cut = tmp_path / "cut"
     env = {**os.environ, "MUJOCO_GL": "disable"}
-    code = (f"from auv_sim.experiments import campaign as C; "
-            f"C.run_campaign(C.load_campaign({str(p)!r}), {str(cut)!r}, workers=1, chunk=2, progress=False)")
+    code = (f"from auv_sim.experiments import campaign as C, campaign_run as R; "
+            f"R.run_campaign(C.load_campaign({str(p)!r}), {str(cut)!r}, workers=1, chunk=2, progress=False)")
     proc = subprocess.Popen([sys.executable, "-c", code], env=env, cwd=tmp_path)
     deadline = time.monotonic() + 120
     while len(list((cut / "parts").glob("*.parquet")) if (cut / "parts").exists() else []) < 2:
@@ -108,9 +108,9 @@ def test_resume_after_sigkill_ends_with_the_rows_of_an_uninterrupted_run(tmp_pat
         time.sleep(0.005)
     proc.send_signal(signal.SIGKILL)
     proc.wait()
-    stored = len(C.Store(cut).done())
+    stored = len(S.Store(cut).done())
     assert 0 < stored < 24 and not list(cut.rglob("*.part"))
-    C.run_campaign(C.load_campaign(p), cut, workers=2, chunk=3, progress=False)
+    R.run_campaign(C.load_campaign(p), cut, workers=2, chunk=3, progress=False)
     assert rows(cut) == rows(full)
 
 
@@ -134,6 +134,6 @@ def test_ray_backend_gives_the_rows_of_the_local_one(tmp_path):
     """On a real local Ray instance (CI installs the ray extra), not a mock."""
     pytest.importorskip("ray", reason="the ray extra is not installed (CI installs it)")
     c = C.load_campaign(spec(tmp_path, 3))
-    C.run_campaign(c, tmp_path / "local", workers=1, progress=False)
-    C.run_campaign(c, tmp_path / "ray", workers=2, chunk=2, progress=False, backend="ray")
+    R.run_campaign(c, tmp_path / "local", workers=1, progress=False)
+    R.run_campaign(c, tmp_path / "ray", workers=2, chunk=2, progress=False, backend="ray")
     assert rows(tmp_path / "ray") == rows(tmp_path / "local")

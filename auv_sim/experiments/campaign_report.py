@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..common.atomic import atomic_path, write_text
-from .campaign import Store
+from .campaign_store import Store
 
 FAILED = ("diverged", "left-envelope", "broached")
 FIGURES = (("settling_time_s", "settle (s)"), ("overshoot_pct", "overshoot (%)"),
