@@ -24,10 +24,10 @@ from .common.interrupts import Interrupted, deferred_signals
 
 EPILOG = """examples:
   auv-sim run mrac-step                 closed-loop MRAC, 2 m step, nonlinear plant (recording on)
-  auv-sim run pid-step --set controller.settings.kp=0.5 --seed 3 --duration 60
+  auv-sim run pid-step --set controller.settings.omega_depth=0.3 --seed 3 --duration 60
   auv-sim run scenarios/my.toml --no-record
   auv-sim study paper                   the paper's 3 cases x 4 controllers x 2 plants (resumable)
-  auv-sim list                          scenarios, coefficient sets, controllers
+  auv-sim list                          scenarios, campaigns, coefficient sets, controllers
   auv-sim design --rise 1.68            the paper's specification: infeasible, and what is feasible
   auv-sim openloop --trim --schedule 0:0 2:-4 4:0 --duration 10 --out runs/openloop.csv
 
@@ -191,10 +191,12 @@ def _cmd_openloop(args) -> int:
 def _cmd_list(args) -> int:
     from auv_sim.controllers import available_controllers
 
+    from .experiments.campaign import CAMPAIGN_DIR
     from .experiments.scenario import available_scenarios
     from .vehicle import coefficients
 
     print("scenarios:        " + ", ".join(available_scenarios()))
+    print("campaigns:        " + ", ".join(sorted(p.stem for p in CAMPAIGN_DIR.glob("*.toml"))))
     print("coefficient sets: " + ", ".join(
         f"{n} ({coefficients.load(n).kind})" for n in coefficients.available()))
     print("controllers:      " + ", ".join(available_controllers()))
@@ -333,7 +335,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--grid", type=_count, default=0, help="replay: the grid point (default 0)")
     c.set_defaults(func=_cmd_campaign)
 
-    ls = sub.add_parser("list", help="list scenarios, coefficient sets and controllers")
+    ls = sub.add_parser("list", help="list scenarios, campaigns, coefficient sets and controllers")
     ls.set_defaults(func=_cmd_list)
 
     o = sub.add_parser("openloop", help="run the plant under a stern-plane schedule and write a CSV")

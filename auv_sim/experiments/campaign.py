@@ -37,12 +37,13 @@ from typing import Any
 
 import numpy as np
 
+from .. import campaigns
 from ..common.errors import InputError
 from ..common.tomldata import is_plain_name, read_named
 from ..common.version import VERSION
 from .scenario import load, merged
 
-CAMPAIGN_DIR = Path(__file__).resolve().parents[2] / "campaigns"
+CAMPAIGN_DIR = Path(campaigns.__file__).parent  # campaigns/ installs as auv_sim.campaigns (editable or not)
 MAX_EPISODES = 1_000_000
 DISTRIBUTIONS = ("uniform", "normal", "choice")
 STATUSES = ("ok", "not-settled", "diverged", "left-envelope", "interrupted")
