@@ -23,8 +23,8 @@ try:
     import torch
     from torch import nn
 except ImportError:  # training alone needs torch; running NN-MRAC reads the .npz weights with NumPy
-    raise ImportError("training NN-MRAC needs torch: pip install 'auv-sim[nn]' "
-                      "--extra-index-url https://download.pytorch.org/whl/cpu") from None
+    raise ImportError("training NN-MRAC needs torch (the nn extra), the CPU build: "
+                      "pip install torch --index-url https://download.pytorch.org/whl/cpu") from None
 
 from auv_sim.common.atomic import atomic_path
 from auv_sim.vehicle.linear import LinearModel, from_coefficients, zoh

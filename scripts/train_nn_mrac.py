@@ -8,12 +8,18 @@ unless --out says otherwise: the shipped weights (controllers/weights/) are repl
 """
 
 import argparse
+import sys
 from pathlib import Path
 
 from auv_sim.common.atomic import output_folder
 from auv_sim.controllers.nn_mrac import weights_path
-from auv_sim.controllers.nn_training import TrainingConfig, train
 from auv_sim.vehicle.linear import from_coefficients
+
+try:
+    from auv_sim.controllers.nn_training import TrainingConfig, train
+except ImportError as e:  # torch missing: one line saying what to install, and exit 2 (bad set-up, like bad input)
+    print(f"train_nn_mrac.py: {e}", file=sys.stderr)
+    raise SystemExit(2) from None
 
 
 def main() -> None:
