@@ -15,7 +15,9 @@ import numpy as np
 
 from ..common.interrupts import deferred_signals, raise_if_interrupted
 from ..vehicle.batch import PlantBatch
-from .closed_loop import ClosedLoopDiverged, Envelope, _check_log, _result, apply_sine_input, control_substeps
+from ..vehicle.openloop import step_count
+from .closed_loop import (ClosedLoopDiverged, Envelope, _check_log, _result, apply_sine_input, control_steps,
+                          control_substeps)
 from .signals import DepthCommand, Disturbances
 
 
@@ -43,8 +45,8 @@ def run_closed_loop_batch(plants, controllers, commands: list[DepthCommand], dur
     nb = len(plants)
     dt = plants[0].timestep_s
     n_sub = control_substeps(controllers[0].period_s, dt)
-    n = int(round(duration_s / dt))
-    n_ctrl = n // n_sub + 1
+    n = step_count(duration_s, dt)
+    n_ctrl = control_steps(n, n_sub)  # the last period may be partial, as alone
     cbatch = type(controllers[0]).batch(controllers)
     batch = PlantBatch(plants, n + 1)
     raw = batch.log
@@ -143,7 +145,7 @@ def run_closed_loop_batch(plants, controllers, commands: list[DepthCommand], dur
         u_b, ref_b = u_log[:, b].copy(), ref_log[:, b].copy()
         for v in (*series.values(), u_b, ref_b):
             v[steps[b]:] = np.nan  # nothing after the episode's last control step, as alone
-        res = _result(plants[b], np.ascontiguousarray(raw[:rows, b]), u_b, ref_b, series, n_sub, commands[b], references[b], dt, float(start[b]), controllers[b].fin_limit_rad,
+        res = _result(plants[b], np.ascontiguousarray(raw[:rows, b]), u_b, ref_b, series, n_sub, n, commands[b], references[b], dt, float(start[b]), controllers[b].fin_limit_rad,
                       err is None, str(err) if err is not None else "")
         if err is not None:
             err.partial = res

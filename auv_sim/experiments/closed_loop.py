@@ -14,6 +14,7 @@ import numpy as np
 
 from ..common.interrupts import deferred_signals, raise_if_interrupted
 from ..vehicle.linear import zoh, zoh_response
+from ..vehicle.openloop import step_count
 from ..vehicle.plant import PlantDiverged
 from .signals import DepthCommand, Disturbances
 
@@ -94,6 +95,21 @@ def control_substeps(period_s: float, dt: float) -> int:
     return n_sub
 
 
+def control_steps(n: int, n_sub: int) -> int:
+    """Control steps of a run of ``n`` physics steps: one at the start of every control period (the
+    last period may be partial: it holds its command for the steps left) and one at the end state."""
+    return -(-n // n_sub) + 1
+
+
+def row_control_steps(rows: int, n_sub: int, n: int) -> np.ndarray:
+    """The control step each of the first ``rows`` log rows belongs to: row i < n to period i // n_sub,
+    the final row n to the control step taken at the end state."""
+    held = np.arange(rows) // n_sub
+    if rows == n + 1:
+        held[n] = control_steps(n, n_sub) - 1
+    return held
+
+
 def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float, *,
                     disturbances: Disturbances = Disturbances(), reference=None,
                     start_depth_m: float = DEFAULT_START_DEPTH_M, initial: dict | None = None,
@@ -101,14 +117,16 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
     """Run ``controller`` on ``plant`` for ``duration_s`` (s) from ``plant.reset(depth_m=start_depth_m,
     **initial)``. ``reference`` (a ReferenceModel) gives the depth_ref signal used by the metrics.
 
+    The run lasts ``duration_s`` rounded to the physics step (:func:`~auv_sim.vehicle.openloop.step_count`); where that is not a
+    whole number of control periods the last period is partial and the command computed at its start
+    is held over the steps left (:func:`control_steps`).
+
     One plant call per control period (the plant logs every physics step into a preallocated
     array); the named signals are derived from that log once, at the end."""
     dt = plant.timestep_s
     n_sub = control_substeps(controller.period_s, dt)
-    if not (duration_s > 0 and math.isfinite(duration_s)):
-        raise ValueError(f"duration_s must be positive, got {duration_s!r}")
-    n = int(round(duration_s / dt))
-    n_ctrl = n // n_sub + 1
+    n = step_count(duration_s, dt)
+    n_ctrl = control_steps(n, n_sub)
     raw = np.empty((n + 1, plant.LOG_WIDTH))
     u_log = np.full(n_ctrl, np.nan)  # the controller's command, held over its period
     ref_log = np.full(n_ctrl, np.nan)
@@ -125,7 +143,7 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
         keys = list(tele_rows[0]) if tele_rows else []
         tele = {k: np.array([r.get(k, np.nan) for r in tele_rows] + [np.nan] * (n_ctrl - len(tele_rows)))
                 for k in keys}
-        return _result(plant, raw[:rows], u_log, ref_log, tele, n_sub, command, reference, dt, start_depth_m,
+        return _result(plant, raw[:rows], u_log, ref_log, tele, n_sub, n, command, reference, dt, start_depth_m,
                        controller.fin_limit_rad, complete, note)
 
     try:
@@ -212,12 +230,13 @@ def _check_log(plant, raw, command: DepthCommand, start_depth_m: float, env: Env
                f"limit {env.max_depth_error_m:g} m) at {where}"), LeftEnvelope
 
 
-def _result(plant, raw, u_log, ref_log, tele, n_sub, command, reference, dt, start_depth_m, fin_limit_rad,
+def _result(plant, raw, u_log, ref_log, tele, n_sub, n_steps, command, reference, dt, start_depth_m, fin_limit_rad,
             complete, note) -> RunResult:
-    """The named time histories of a (complete or partial) run, at the physics rate."""
+    """The named time histories of a (complete or partial) run of ``n_steps`` physics steps, at the
+    physics rate."""
     n = len(raw)
     s = plant.signals(raw)
-    held = np.minimum(np.arange(n) // n_sub, len(u_log) - 1)  # the control step each row belongs to
+    held = row_control_steps(n, n_sub, n_steps)
     depth_cmd = command.at(s["t"])
     signals = {k: s[k] for k in ("t", "x", "y", "phi", "theta", "psi", "u", "w", "q", "fin_cmd", "fin")}
     signals["z"] = s["z"] - start_depth_m

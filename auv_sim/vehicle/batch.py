@@ -26,6 +26,8 @@ class PlantBatch:
             raise ValueError("a plant batch needs at least one plant")
         dt = plants[0].timestep_s
         for p in plants:
+            if p.closed:
+                p._refuse_closed("batch")
             if p.backend != "native" or p._lib is None:
                 raise ValueError("a plant batch needs native-backend plants")
             if p.timestep_s != dt:
@@ -76,6 +78,8 @@ class PlantBatch:
         if not 0 <= first_row <= self.log.shape[0] - n_steps:
             raise ValueError(f"rows {first_row}..{first_row + n_steps - 1} are outside the log of "
                              f"{self.log.shape[0]} rows")
+        for b in np.flatnonzero(active):
+            self.plants[b]._check_steppable()  # closed, or diverged and not reset: refused, as alone
         self._active[:] = active
         self._cmd[:] = fin_cmd_rad
         bad = ~np.isfinite(self._cmd) & active

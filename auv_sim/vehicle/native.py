@@ -3,13 +3,15 @@ loaded with ctypes, and the parameter layout it reads from the model.
 
 The library is built on first use (about 0.3 s with gcc -O2) into a cache folder keyed by the
 source, the MuJoCo version and the compiler flags: ``$AUV_SIM_CACHE``, else
-``$XDG_CACHE_HOME/auv-sim``, else ``~/.cache/auv-sim``. Loading checks that the headers it was
+``$XDG_CACHE_HOME/auv-sim``, else ``~/.cache/auv-sim``. A record beside it (size, SHA-256, MuJoCo
+version) is checked before every load, so a truncated or replaced file is rebuilt, not loaded. Loading checks that the headers it was
 compiled against are the running MuJoCo's (``mjVERSION_HEADER`` against ``mj_version()``).
 Without a C compiler the plant falls back to the NumPy backend and says why.
 """
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import functools
 import hashlib
@@ -57,7 +59,10 @@ def _compiler() -> str:
 
 
 def build(force: bool = False) -> Path:
-    """Compile the library into the cache (once per source, MuJoCo version and flags); its path."""
+    """The library's path in the cache, compiled once per source, MuJoCo version and flags. A cached
+    file whose size, SHA-256 or MuJoCo version differs from its record (``.json`` beside it) is
+    rebuilt; the build is atomic (compiled under a temporary name, synced, renamed), so an
+    interrupted build or a damaged file never stays in place."""
     mj = _mujoco_dir()
     libs = sorted(mj.glob("libmujoco.so*")) or sorted(mj.glob("libmujoco*.dylib"))
     if not libs or not (mj / "include" / "mujoco" / "mujoco.h").exists():
@@ -65,7 +70,7 @@ def build(force: bool = False) -> Path:
     key = hashlib.sha256(SOURCE.read_bytes() + mujoco.__version__.encode() + " ".join(CFLAGS).encode()
                          + sys.platform.encode()).hexdigest()[:16]
     out = cache_dir() / f"remus_native-{mujoco.__version__}-{key}.so"
-    if out.exists() and not force:
+    if not force and cache_problem(out) is None:
         return out
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.{os.getpid()}.part")
@@ -75,11 +80,69 @@ def build(force: bool = False) -> Path:
         res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     except OSError as e:
         raise NativeUnavailable(f"cannot run the C compiler {cmd[0]}: {e}") from None
+    except subprocess.TimeoutExpired:
+        tmp.unlink(missing_ok=True)
+        raise NativeUnavailable(f"compiling {SOURCE.name} took over 120 s; gave up") from None
     if res.returncode != 0:
         tmp.unlink(missing_ok=True)
         raise NativeUnavailable(f"compiling {SOURCE.name} failed: {res.stderr.strip()[:400]}")
-    os.replace(tmp, out)
+    try:
+        _commit(tmp, out)
+    except OSError as e:
+        tmp.unlink(missing_ok=True)
+        raise NativeUnavailable(f"cannot write the native library into {out.parent}: {e.strerror or e}") from None
     return out
+
+
+def _record_path(lib: Path) -> Path:
+    return lib.with_name(lib.name + ".json")
+
+
+def _record(lib: Path) -> dict:
+    """What a sound copy of ``lib`` is: its size, its SHA-256 and the MuJoCo it was built against."""
+    data = lib.read_bytes()
+    return {"size": len(data), "sha256": hashlib.sha256(data).hexdigest(), "mujoco": mujoco.__version__,
+            "mj_version": mujoco.mj_version()}
+
+
+def cache_problem(lib: Path) -> str | None:
+    """Why the cached ``lib`` must be rebuilt ("missing", "no record", "size differs", ...), or None if
+    it matches the record written when it was built."""
+    import json
+
+    if not lib.is_file():
+        return "missing"
+    try:
+        want = json.loads(_record_path(lib).read_text(encoding="utf-8"))
+        have = _record(lib)
+    except (OSError, ValueError):
+        return "no readable record beside it"
+    for field in ("size", "sha256", "mujoco", "mj_version"):
+        if not isinstance(want, dict) or want.get(field) != have[field]:
+            return f"{field} differs from its record"
+    return None
+
+
+def _commit(tmp: Path, out: Path) -> None:
+    """Sync the freshly built ``tmp`` and its record, then rename both into place (the library first:
+    a reader between the renames sees a mismatch and rebuilds, never a bad library it trusts)."""
+    import json
+
+    with open(tmp, "rb") as f:
+        os.fsync(f.fileno())
+    rec_tmp = tmp.with_name(tmp.name + ".json")
+    with open(rec_tmp, "w", encoding="utf-8") as f:
+        json.dump(_record(tmp), f)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, out)
+    os.replace(rec_tmp, _record_path(out))
+    with contextlib.suppress(OSError):  # the renames themselves, across a crash
+        fd = os.open(out.parent, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
 
 
 @functools.cache

@@ -17,8 +17,10 @@ from ..common.interrupts import deferred_signals, raise_if_interrupted
 from .plant import PlantDiverged
 
 COLUMNS = ("t", "x", "z", "theta", "u", "w", "q", "fin_cmd", "fin")
-# CSV header: the same columns with their units; z is NED depth (m, down), as in the closed-loop CSV.
-CSV_HEADER = ("t_s", "x_m", "z_m", "theta_rad", "u_mps", "w_mps", "q_rad_s", "fin_cmd_rad", "fin_rad")
+# CSV header with units, as in the closed-loop CSV: depth_m is NED depth (m, down), depth_change_m is
+# depth - start depth (docs/metrics.md); then the other columns of COLUMNS.
+CSV_HEADER = ("t_s", "x_m", "depth_m", "depth_change_m", "theta_rad", "u_mps", "w_mps", "q_rad_s", "fin_cmd_rad",
+              "fin_rad")
 # The longest open-loop run accepted, in physics steps (about 72 bytes a step).
 MAX_STEPS = 1_000_000
 
@@ -44,7 +46,9 @@ class TimeHistory:
         with atomic_path(path) as tmp, tmp.open("w", newline="", encoding="utf-8") as f:
             w = csv.writer(f)
             w.writerow(CSV_HEADER)
-            for row in zip(*(getattr(self, c) for c in COLUMNS)):
+            start = self.z[0] if len(self.z) else 0.0
+            cols = (self.t, self.x, self.z, self.z - start, self.theta, self.u, self.w, self.q, self.fin_cmd, self.fin)
+            for row in zip(*cols):
                 w.writerow([f"{v:.9g}" for v in row])
         return path
 
@@ -79,8 +83,10 @@ def parse_schedule(pairs: Sequence[str]) -> list[tuple[float, float]]:
 
 
 def step_count(duration_s: float, timestep_s: float, name: str = "duration_s") -> int:
-    """The number of physics steps of a run, refused (naming ``name``) outside 1 .. MAX_STEPS."""
-    if isinstance(duration_s, bool) or not (duration_s > 0 and math.isfinite(duration_s)):
+    """The number of physics steps of a run: ``duration_s`` rounded to the nearest physics step,
+    refused (naming ``name``) outside 1 .. MAX_STEPS."""
+    if isinstance(duration_s, bool) or not isinstance(duration_s, (int, float)) or not (
+            duration_s > 0 and math.isfinite(duration_s)):
         raise InputError(f"{name} must be positive and finite, got {duration_s!r}")
     n = int(round(duration_s / timestep_s))
     if n < 1 or n > MAX_STEPS:

@@ -50,6 +50,11 @@ class PlantMisuse(RuntimeError):
     """The plant was stepped from two threads at once, or someone replaced its passive callback."""
 
 
+class PlantClosed(PlantMisuse):
+    """The plant was used after :meth:`RemusPlant.close` (or its ``with`` block) removed its
+    hydrodynamics: it would step as a bare rigid body."""
+
+
 # MuJoCo's checks that reset the data (mj_checkPos, mj_checkVel, mj_checkAcc) and warn.
 _RESET_WARNINGS = (mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL,
                    mujoco.mjtWarning.mjWARN_BADQACC)
@@ -181,6 +186,8 @@ class RemusPlant:
         self._last_good = np.zeros(1 + m.nq + m.nv)
         self._callback_error: BaseException | None = None
         self._stepping = threading.Lock()
+        self._closed = False
+        self._diverged_note = ""  # the PlantDiverged message while the plant waits for a reset
         passive.register(m, self._on_passive if self.backend == "numpy" else None)
         self._finalizer = weakref.finalize(self, passive.unregister, m._address)
         self.reset()
@@ -190,6 +197,8 @@ class RemusPlant:
         """Give the vehicle another coefficient set (same kind and pair structure) in place: mass,
         inertia, gravity and the parameter block the native callback reads. Takes effect at the
         next step; the state is kept (call :meth:`reset` to start again)."""
+        if getattr(self, "_closed", False):
+            self._refuse_closed("set_coefficients")
         cs = resolve(coefficients)
         hydro = Hydrodynamics(cs, self.effects)
         m = self.model
@@ -232,8 +241,25 @@ class RemusPlant:
         m.opt.gravity[:] = (0.0, 0.0, cs["W"] / mass if effects.restoring else 0.0)
 
     def close(self) -> None:
-        """Remove this plant's passive handler (idempotent)."""
+        """Remove this plant's passive handler (idempotent); every later use raises PlantClosed."""
+        self._closed = True
         self._finalizer()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def _refuse_closed(self, what: str) -> None:
+        raise PlantClosed(f"RemusPlant.{what}: the plant is closed (close() or the end of its 'with' block "
+                          "removed its hydrodynamics); build a new RemusPlant")
+
+    def _check_steppable(self) -> None:
+        """Refuse to step a closed plant, or one that diverged and has not been reset since."""
+        if self._closed:
+            self._refuse_closed("step")
+        if self._diverged_note:
+            raise PlantDiverged(f"the plant diverged earlier and was not reset since ({self._diverged_note}); "
+                                "call reset() before stepping it again")
 
     def __enter__(self) -> "RemusPlant":
         return self
@@ -329,6 +355,8 @@ class RemusPlant:
               x_m: float = 0.0, depth_m: float = 0.0, theta_rad: float = 0.0,
               fin_rad: float = 0.0, phi_rad: float = 0.0) -> VehicleState:
         """Start heading north at the given state (u defaults to the set's nominal speed)."""
+        if self._closed:
+            self._refuse_closed("reset")
         u = self.coefficients["U"] if u_mps is None else u_mps
         inputs = self.data.userdata.copy()
         mujoco.mj_resetData(self.model, self.data)
@@ -343,7 +371,10 @@ class RemusPlant:
 
     def set_state(self, pos_ned: np.ndarray, quat: np.ndarray, v_body: np.ndarray,
                   omega_body: np.ndarray) -> None:
-        """Set position, attitude and body-frame (ground) velocities, then run forward kinematics."""
+        """Set position, attitude and body-frame (ground) velocities, then run forward kinematics (a
+        diverged plant may step again from here)."""
+        if self._closed:
+            self._refuse_closed("set_state")
         d, a, v = self.data, self._qpos0, self._dof0
         d.qpos[a:a + 3] = pos_ned
         d.qpos[a + 3:a + 7] = quat / np.linalg.norm(quat)
@@ -352,6 +383,7 @@ class RemusPlant:
         d.qvel[v:v + 3] = rot.reshape(3, 3) @ v_body
         d.qvel[v + 3:v + 6] = omega_body
         self.forward()
+        self._diverged_note = ""
 
     # -- physics --------------------------------------------------------------------------
     def _on_passive(self, data_address: int) -> None:
@@ -425,6 +457,8 @@ class RemusPlant:
         """:meth:`step` without building a state; row i of ``log`` (C-contiguous float64, shape
         (n_steps, LOG_WIDTH)) receives the raw state after step i: [time, qpos, qvel, fin
         command, fin]. One native call for all the steps (no Python per physics step)."""
+        if self._closed:
+            self._refuse_closed("step")
         if log is None:
             log = np.empty((n_steps, LOG_WIDTH))
         self.stepper(log)(fin_cmd_rad, 0, n_steps)
@@ -433,7 +467,9 @@ class RemusPlant:
         """A fast ``advance_rows(fin_cmd_rad, first_row, n_steps)`` that logs into rows
         ``first_row .. first_row + n_steps - 1`` of ``log`` (checked once here): what the closed loop
         calls once per control period."""
-        if log.ndim != 2 or log.shape[1] != LOG_WIDTH or not log.flags.c_contiguous or log.dtype != np.float64:
+        if self._closed:
+            self._refuse_closed("stepper")
+        if not isinstance(log, np.ndarray) or log.ndim != 2 or log.shape[1] != LOG_WIDTH or not log.flags.c_contiguous or log.dtype != np.float64:
             raise ValueError(f"log must be a C-contiguous float64 array of shape (rows, {LOG_WIDTH})")
         rows, base, stride = log.shape[0], log.ctypes.data, LOG_WIDTH * log.itemsize
         lock, installed, isfinite = self._stepping, passive.installed, math.isfinite
@@ -442,8 +478,10 @@ class RemusPlant:
         model_addr, data_addr = self._addr
         last_good = self._last_good.ctypes.data
         native_backend = self.backend == "native"
+        check = self._check_steppable
 
         def advance_rows(fin_cmd_rad: float, first_row: int, n_steps: int) -> None:
+            check()
             if not lock.acquire(blocking=False):
                 raise PlantMisuse("RemusPlant.step called from two threads at once; give each thread its own plant")
             try:
@@ -498,11 +536,14 @@ class RemusPlant:
             said = native.last_warning().strip() if self._lib is not None else ""
         reset = f" (MuJoCo reset the data: bad {', '.join(what)}{'; ' + said if said else ''})" if what else ""
         dt = self.model.opt.timestep
+        self._diverged_note = f"non-finite state at t = {lg[0] + dt:.3f} s"
         raise PlantDiverged(f"non-finite state at t = {lg[0] + dt:.3f} s; last finite state at "
                             f"t = {lg[0]:.3f} s: qpos = {lg[1:1 + nq].round(4)}, qvel = {lg[1 + nq:].round(4)}{reset}")
 
     def log_state(self, row: np.ndarray) -> None:
         """Write the current raw state into ``row`` (the layout of :meth:`advance`'s log)."""
+        if self._closed:
+            self._refuse_closed("log_state")
         d, nq = self.data, self.model.nq
         row[0] = d.time
         row[1:1 + nq] = d.qpos
@@ -539,6 +580,8 @@ class RemusPlant:
     def state(self) -> VehicleState:
         """The state in SNAME units: :meth:`signals` of the current raw row (attitude from qpos; after an
         RK4 step xmat holds the last stage's kinematics)."""
+        if self._closed:
+            self._refuse_closed("state")
         row = np.empty((1, LOG_WIDTH))
         self.log_state(row[0])
         s = self.signals(row)
@@ -546,6 +589,8 @@ class RemusPlant:
 
     def forward(self) -> None:
         """mj_forward with this plant's hydrodynamics; re-raises an error from the callback."""
+        if self._closed:
+            self._refuse_closed("forward")
         mujoco.mj_forward(self.model, self.data)
         self._raise_callback_error()
 

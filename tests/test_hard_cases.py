@@ -1,0 +1,179 @@
+"""Issue 15's hard cases on the plant, the loops, scenarios and the Python API: durations off the
+control grid, a diverged or closed plant that must not step, a damaged native-library cache, and
+bad arguments that must be refused with a message naming them."""
+
+import json
+import math
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from auv_sim.experiments.experiment import run_scenario, run_scenarios
+from auv_sim.experiments.scenario import load
+from auv_sim.vehicle import native
+from auv_sim.vehicle.plant import PlantClosed, PlantDiverged, RemusPlant
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+# -- hard case 1: a duration that is not a whole number of control periods -------------------------
+def off_grid(duration_s: float, rate_hz: float, name: str = "pid-step", **changes):
+    return load(name).with_changes(scenario={"duration_s": duration_s}, command={"time_s": 1.0},
+                                   controller={"settings": {"rate_hz": rate_hz}}, **changes)
+
+
+@pytest.mark.parametrize("duration_s, rate_hz, steps", [
+    (3.01, 50.0, 301),   # 2 physics steps a period: the last period has 1
+    (3.03, 20.0, 303),   # 5 a period: the last has 3
+    (3.004, 20.0, 300),  # rounds to the physics step: a whole number of periods again
+])
+def test_a_run_lasts_its_duration_to_the_physics_step(duration_s, rate_hz, steps):
+    """Before the fix an off-grid duration raised IndexError in both loops. Now the run has one row
+    per physics step up to the duration rounded to the step, and the last (partial) period holds the
+    command its controller step computed."""
+    sc = off_grid(duration_s, rate_hz)
+    exp = run_scenario(sc, with_margins=False)
+    t = exp.result["t"]
+    assert exp.status == "ok" and exp.metrics is not None
+    assert len(t) == steps + 1 and t[-1] == pytest.approx(steps * 0.01, abs=1e-9)
+    n_sub = round(1 / (rate_hz * 0.01))
+    k0 = (steps - 1) // n_sub * n_sub  # where the last period starts
+    cmd = exp.result["controller_cmd"]
+    assert np.all(exp.result["fin_cmd"][k0 + 1:] == cmd[k0])  # held over the partial period
+    assert not np.isnan(cmd).any()
+
+
+@pytest.mark.parametrize("name, tol", [("pid-step", 0.0), ("mrac-step", 1e-9)])
+def test_off_grid_batched_and_single_loops_agree(name, tol):
+    """The batched loop sizes its logs as the single loop does; same rows, same values (PID bit for
+    bit, MRAC to rounding as tests/test_batch.py pins for whole durations)."""
+    from tests.test_batch import same
+
+    scs = [off_grid(3.03, 20.0, name, plant={"scale": {"hydrodynamic": s}}, ) for s in (0.8, 1.2)]
+    scs = [s.with_changes(scenario={"name": f"{name}-{i}"}) for i, s in enumerate(scs)]
+    batch = run_scenarios(scs, with_margins=False)
+    for sc, b in zip(scs, batch):
+        assert len(b.result["t"]) == 304
+        same(run_scenario(sc, with_margins=False), b, tol)
+
+
+def test_the_cli_runs_an_off_grid_duration(tmp_path):
+    from auv_sim.cli import main
+
+    assert main(["run", "pid-step", "--duration", "10.01", "--no-record", "--out", str(tmp_path)]) == 0
+    rec = json.loads((tmp_path / "pid-step.json").read_text())
+    assert rec["status"] == "ok"
+
+
+def test_a_duration_shorter_than_a_physics_step_is_refused():
+    from auv_sim.common.errors import InputError
+    from auv_sim.experiments.closed_loop import run_closed_loop
+    from auv_sim.experiments.experiment import _prepare
+
+    p = _prepare(load("pid-step"))
+    with p.plant, pytest.raises(InputError, match="duration_s = 1e-09 s is 0 physics steps"):
+        run_closed_loop(p.plant, p.controller, load("pid-step").command, 1e-9)
+
+
+# -- hard cases 10 and 11: a diverged or closed plant must not step ----------------------------------
+def diverge(plant: RemusPlant) -> None:
+    plant.reset(depth_m=15.0)
+    plant.data.qvel[0] = 1e300
+    with pytest.raises(PlantDiverged):
+        plant.step(0.0, 10)
+
+
+@pytest.mark.parametrize("backend", ["native", "numpy"])
+def test_a_diverged_plant_refuses_to_step_until_reset(backend):
+    """Before: the next step continued silently from MuJoCo's reset state (the origin at rest)."""
+    with RemusPlant(backend=backend) as p:
+        diverge(p)
+        with pytest.raises(PlantDiverged, match="diverged earlier .*call reset"):
+            p.step(0.0)
+        with pytest.raises(PlantDiverged, match="diverged earlier"):
+            p.advance(0.0, 5)
+        p.reset(depth_m=15.0)
+        assert p.step(0.0, 10).z == pytest.approx(15.0, abs=0.01)
+
+
+def test_a_diverged_plant_is_refused_by_a_batch():
+    from auv_sim.vehicle.batch import PlantBatch
+
+    with RemusPlant(backend="native") as a, RemusPlant(backend="native") as b:
+        a.reset(depth_m=15.0)
+        diverge(b)
+        batch = PlantBatch([a, b], 10)
+        with batch, pytest.raises(PlantDiverged, match="diverged earlier"):
+            batch.advance(np.zeros(2), np.ones(2, dtype=bool), 0, 5)
+
+
+@pytest.mark.parametrize("backend", ["native", "numpy"])
+def test_a_closed_plant_refuses_every_use(backend):
+    """Before: a closed NumPy-backend plant kept stepping without hydrodynamics (44 m of sinking in
+    place of 0.18 m)."""
+    p = RemusPlant(backend=backend)
+    stepper = p.stepper(np.empty((5, p.LOG_WIDTH)))
+    p.close()
+    p.close()  # idempotent
+    assert p.closed
+    for use in (lambda: p.step(0.0), lambda: p.advance(0.0, 2), lambda: stepper(0.0, 0, 2), p.reset, p.state,
+                p.forward, lambda: p.stepper(np.empty((5, p.LOG_WIDTH))),
+                lambda: p.set_coefficients("prestero-appb")):
+        with pytest.raises(PlantClosed, match="the plant is closed"):
+            use()
+
+
+# -- hard case 12: a damaged cached native library is rebuilt ----------------------------------------
+PROBE = ("import warnings; warnings.simplefilter('error');"
+         "from auv_sim.vehicle.plant import RemusPlant; p = RemusPlant();"
+         "print(p.backend, round(p.step(0.0, 50).z, 9))")
+
+
+def probe(cache: Path) -> subprocess.CompletedProcess:
+    env = {**os.environ, "AUV_SIM_CACHE": str(cache), "MUJOCO_GL": "disable"}
+    return subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True, text=True, timeout=120,
+                          cwd=ROOT)
+
+
+@pytest.fixture(scope="module")
+def built_cache(tmp_path_factory):
+    cache = tmp_path_factory.mktemp("native-cache")
+    res = probe(cache)
+    assert res.returncode == 0, res.stderr
+    (lib,) = cache.glob("*.so")
+    assert native.cache_problem(lib) is None
+    return cache, res.stdout
+
+
+@pytest.mark.parametrize("damage", ["truncated", "empty", "garbage", "no record", "other mujoco"])
+def test_a_damaged_cached_library_is_rebuilt(built_cache, tmp_path, damage):
+    """Before: a truncated library killed every later run with SIGBUS (exit 135), an empty one meant
+    a permanent fallback to NumPy. Now the next run sees the mismatch with the record, rebuilds, and
+    runs native (a fallback warning would fail the probe: warnings are errors in it)."""
+    good_cache, good_out = built_cache
+    cache = tmp_path / "cache"
+    shutil.copytree(good_cache, cache)
+    (lib,) = cache.glob("*.so")
+    record = lib.with_name(lib.name + ".json")
+    good = lib.read_bytes()
+    if damage == "truncated":
+        lib.write_bytes(good[:len(good) // 3])
+    elif damage == "empty":
+        lib.write_bytes(b"")
+    elif damage == "garbage":
+        lib.write_bytes(bytes(range(256)) * (len(good) // 256))
+    elif damage == "no record":
+        record.unlink()
+    else:
+        record.write_text(json.dumps({**json.loads(record.read_text()), "mujoco": "0.0.1"}))
+    assert native.cache_problem(lib) is not None
+    res = probe(cache)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout == good_out and res.stdout.startswith("native ")
+    assert native.cache_problem(lib) is None and lib.read_bytes() == good
+    assert not list(cache.glob(".*part*"))  # the build left no temporary behind
