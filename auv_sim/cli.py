@@ -1,8 +1,10 @@
 """The ``auv-sim`` command line: run scenarios and the paper's study, open-loop runs, listings.
 
 Exit status: 0 done; 1 the run diverged or left its envelope; 2 bad input (one line on stderr
-naming the file, key or option and the value); 130 / 143 interrupted by SIGINT / SIGTERM (the run
-stops between two steps and what it computed is written).
+naming the file, key or option and the value); 74 an output could not be written (a full disk, a
+read-only folder: one line naming the file; the other files are kept); 129 / 130 / 143 interrupted by
+SIGHUP / SIGINT / SIGTERM (the run stops between two steps and what it computed is written); 141
+stdout was closed by its reader (``| head``), quietly, after the files were written.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import sys
 from pathlib import Path
 
@@ -19,8 +22,19 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 from .common.version import VERSION as __version__
-from .common.errors import InputError
+from .common import logs
+from .common.errors import EXIT_BAD_INPUT, EXIT_IO_ERROR, InputError, OutputError
 from .common.interrupts import Interrupted, deferred_signals
+
+EXIT_BROKEN_PIPE = 128 + getattr(signal, "SIGPIPE", 13)  # 141, as a command killed by SIGPIPE reports
+
+MORE_HELP = """
+Logs: progress bars are drawn only when stderr is a terminal; -q/--quiet (before or after COMMAND)
+draws none and prints no informational lines, -v/--verbose adds details (and the Rerun SDK's own log).
+TQDM_DISABLE=1 in the environment also turns the bars off. Errors and warnings are always printed.
+Exit status: 0 ok; 1 the run failed (diverged, left its envelope); 2 bad input; 74 an output could not
+be written (full disk, read-only: the file is named, the others are kept); 129/130/143 interrupted by
+SIGHUP/SIGINT/SIGTERM (the partial run is written); 141 stdout closed by its reader (| head)."""
 
 EPILOG = """examples:
   auv-sim run mrac-step                 closed-loop MRAC, 2 m step, nonlinear plant (recording on)
@@ -71,6 +85,23 @@ def _count(text: str) -> int:
 positive, nonnegative, finite = _number("positive"), _number("nonnegative"), _number("finite")
 
 
+def out_path(text: str) -> Path:
+    """An argparse type for --out: a path, not the empty string (which Path() reads as '.')."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"expected a path, got {text!r}")
+    return Path(text)
+
+
+def _add_log_flags(parser: argparse.ArgumentParser, top: bool) -> None:
+    """-q/--quiet and -v/--verbose, accepted before COMMAND (``top``) and after it."""
+    default = logs.NORMAL if top else argparse.SUPPRESS  # a subcommand's absent flag keeps the top's
+    g = parser.add_mutually_exclusive_group()
+    g.add_argument("-q", "--quiet", dest="verbosity", action="store_const", const=logs.QUIET, default=default,
+                   help="no progress bars and no informational lines on stderr (errors still)")
+    g.add_argument("-v", "--verbose", dest="verbosity", action="store_const", const=logs.VERBOSE,
+                   default=default, help="details on stderr, and the Rerun SDK's own log")
+
+
 def parse_set(items: list[str]) -> dict:
     """``["controller.settings.alpha=1", ...]`` as nested tables; values are TOML (strings may go bare)."""
     import tomllib
@@ -99,6 +130,7 @@ def _cmd_run(args) -> int:
     from .experiments.closed_loop import RunInterrupted
     from .experiments.experiment import EXIT_RUN_FAILED, format_metrics_table, run_scenario
     from .experiments.outputs import OutputSet, run_record, write_csv, write_json
+    from .experiments.recording import write_recording
     from .experiments.scenario import ScenarioError, load, merged
 
     sc = load(args.scenario)
@@ -114,25 +146,39 @@ def _cmd_run(args) -> int:
             raise InputError(f"{e} (after --set/--seed/--duration)") from None
     out = output_folder(args.out, "--out")
     files = OutputSet(out, sc.name)
+    logs.detail(f"auv-sim: scenario {sc.name} ({sc.path or 'built in'}); files into {out}/")
     rc = 0
     try:
         try:
-            exp = run_scenario(sc, record_path=None if args.no_record else files.path(".rrd"), progress=True)
+            exp = run_scenario(sc, progress=True)
         except RunInterrupted as e:
             exp, rc = e.experiment, e.exit_status
-        write_json(files.path(".json"), run_record(exp, changes))
+        # smallest first: on a full disk the record is the likeliest to be kept
+        files.write(".json", lambda p: write_json(p, run_record(exp, changes)))
         if args.csv:
-            write_csv(files.path(".csv"), exp.result)
+            files.write(".csv", lambda p: write_csv(p, exp.result))
+        if not args.no_record:
+            files.write(".rrd", lambda p: write_recording(p, exp.result, sc))
         written = files.commit()
     except BaseException:
         files.discard()
         raise
+    if files.removed:
+        print("auv-sim: warning: removed " + ", ".join(str(p) for p in files.removed) + " left by an earlier "
+              f"run of {sc.name}: this run did not write them, and a run's files are replaced as a set",
+              file=sys.stderr)
     print(f"scenario {sc.name}: {sc.controller['name']} on the {sc.plant['kind']} plant "
           f"({exp.result.meta['coefficients']}), designed on {exp.result.meta['design']}; "
           f"{exp.result['t'][-1]:g} of {sc.duration_s:g} s simulated in {exp.seconds:.1f} s")
     print(format_metrics_table([(sc.name, exp.metrics, exp.error)]))
-    print("wrote " + ", ".join(str(p) for p in written) + ("" if args.no_record else
-                                                          f"  (replay: rerun {files.final('.rrd')})"))
+    print("wrote " + (", ".join(str(p) for p in written) or "nothing")
+          + (f"  (replay: rerun {files.final('.rrd')})" if files.final(".rrd") in written else ""))
+    for p in written:
+        logs.detail(f"auv-sim: {p}: {p.stat().st_size} bytes")
+    if files.failed:
+        first, rest = files.failed[0], [e.filename for e in files.failed[1:]]
+        raise OutputError(first.errno, first.strerror + (f"; also not written: {', '.join(rest)}" if rest else "")
+                          + (f"; kept {', '.join(str(p) for p in written)}" if written else ""), first.filename)
     if rc:
         print(f"auv-sim: interrupted at t = {exp.result['t'][-1]:.2f} s; the partial run is in the files above",
               file=sys.stderr)
@@ -148,7 +194,7 @@ def _cmd_openloop(args) -> int:
     from .experiments.experiment import EXIT_RUN_FAILED
     from .vehicle.actuator import FinConfig
     from .vehicle.coefficients import resolve
-    from .vehicle.openloop import parse_schedule, run_openloop, step_count
+    from .vehicle.openloop import CSV_HEADER, parse_schedule, run_openloop, step_count
     from .vehicle.plant import PlantDiverged, RemusPlant
     from .vehicle.trim import level_trim
 
@@ -180,8 +226,8 @@ def _cmd_openloop(args) -> int:
             hist, rc = e.partial, getattr(e, "exit_status", 130)
             note = f"interrupted at t = {hist.t[-1]:.2f} s"
     path = hist.to_csv(out)
-    print(f"wrote {path} ({len(hist.t)} rows; columns t_s,x_m,z_m,theta_rad,u_mps,w_mps,q_rad_s,fin_cmd_rad,"
-          f"fin_rad; z_m is NED depth)")
+    print(f"wrote {path} ({len(hist.t)} rows; columns {','.join(CSV_HEADER)}; depth_m is NED depth, "
+          f"depth_change_m depth - start depth)")
     print(f"final: depth {hist.z[-1]:.3f} m, pitch {math.degrees(hist.theta[-1]):.2f} deg, u {hist.u[-1]:.3f} m/s")
     if note:
         print(f"auv-sim: {note}; the CSV holds the rows before it", file=sys.stderr)
@@ -218,15 +264,27 @@ def _cmd_design(args) -> int:
         raise InputError("design: give --rise or --settling, not both")
     if args.pitch_limit > 90:
         raise InputError(f"design: --pitch-limit {args.pitch_limit:g}: must be <= 90 deg")
+    if args.overshoot >= ref.MAX_OVERSHOOT_PCT:
+        raise InputError(f"design: --overshoot {args.overshoot:g}: must be below {ref.MAX_OVERSHOOT_PCT:g} %")
+    for option, v in (("--rise", args.rise), ("--settling", args.settling)):
+        if v is not None and v >= ref.STEP_WINDOW_S:
+            raise InputError(f"design: {option} {v:g}: must be below {ref.STEP_WINDOW_S:g} s (the step response "
+                             "a design is measured on)")
     model = linear.from_coefficients(args.set)
     fin = math.radians(args.fin_limit) if args.fin_limit else model.fin_limit_rad
     rows = []
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        rows.append(("designed", ref.design(model, step_m=args.step, overshoot_pct=args.overshoot,
-                                            rise_time_s=args.rise, settling_time_s=args.settling,
-                                            fin_limit_rad=fin, pitch_limit_rad=math.radians(args.pitch_limit))))
+        try:
+            designed = ref.design(model, step_m=args.step, overshoot_pct=args.overshoot, rise_time_s=args.rise,
+                                  settling_time_s=args.settling, fin_limit_rad=fin,
+                                  pitch_limit_rad=math.radians(args.pitch_limit))
+        except ref.InfeasibleSpecification as e:
+            raise InputError(f"design: --step {args.step:g}, --fin-limit {math.degrees(fin):g}, --pitch-limit "
+                             f"{args.pitch_limit:g}: {e}") from None
+        rows.append(("designed", designed))
     rows.append(("paper-printed", ref.paper_printed(model, args.step)))
+    missed = _design_misses(designed.metrics, args) if designed.meets_targets else ""
     print(f"design model: {model.source}; eigenvalues {np.round(np.sort_complex(model.eigenvalues()), 3)}")
     for label, rm in rows:
         m = rm.metrics
@@ -238,7 +296,20 @@ def _cmd_design(args) -> int:
               f"poles {np.round(np.sort_complex(rm.poles), 3)}")
         if rm.message:
             print(f"  note: {rm.message}")
+        if label == "designed" and missed:
+            print(f"  note: {missed}")
     return 0
+
+
+def _design_misses(m, args) -> str:
+    """The targets a design within the limits still misses by more than 5 % (its pole placement
+    cannot reach them: damping 0.2 to 0.999, omega 0.02 to 20 rad/s), or ""."""
+    out = []
+    for option, want, got in (("--overshoot", args.overshoot, m.overshoot_pct), ("--rise", args.rise, m.rise_time_s),
+                              ("--settling", args.settling, m.settling_time_s)):
+        if want is not None and not abs(got - want) <= 0.05 * want:
+            out.append(f"{option} {want:g} is out of the design's reach: got {got:.3g}")
+    return "; ".join(out)
 
 
 def _cmd_study(args) -> int:
@@ -267,32 +338,22 @@ def _cmd_campaign(args) -> int:
         print(path.read_text())
         print(f"report: {path}")
         return 0
-    from .experiments.experiment import run_scenarios
+    from .experiments.campaign_replay import replay
 
-    campaign = Store(folder).campaign()
-    if args.episode is None or not 0 <= args.episode < campaign.episodes:
-        raise InputError(f"campaign replay: EPISODE must be in 0..{campaign.episodes - 1}, got {args.episode}")
-    if not 0 <= args.grid < len(campaign.grid_points()):
-        raise InputError(f"campaign replay: --grid must be in 0..{len(campaign.grid_points()) - 1}, got {args.grid}")
-    sc, values = campaign.episode_scenario(args.episode, campaign.grid_points()[args.grid])
-    rec = folder / "replays" / f"{sc.name}-grid{args.grid}.rrd"
-    exp = run_scenarios([sc], record_paths=[rec])[0]  # as the campaign ran it (a batch of one), margins added
-    print(f"episode {args.episode} (grid {args.grid}), drawn {values}: status {exp.status}"
-          + (f", settling {exp.metrics.settling_time_s:.3g} s" if exp.metrics else f", {exp.error}"))
-    print(f"recording: {rec}  (replay: rerun {rec})")
-    return 0
+    return replay(folder, args.episode, args.grid)
 
 
 def build_parser() -> argparse.ArgumentParser:
     ap = Parser(prog="auv-sim", description="REMUS depth-control testbed on MuJoCo.",
-                epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+                epilog=EPILOG + "\n" + MORE_HELP, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--version", action="version", version=f"auv-sim {__version__}")
+    _add_log_flags(ap, top=True)
     sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND", parser_class=Parser)
 
     r = sub.add_parser("run", help="run one closed-loop scenario, print its metrics, write a recording")
     r.add_argument("scenario", nargs="?", default="mrac-step",
                    help="scenario name (see 'auv-sim list') or path to a TOML file (default: mrac-step)")
-    r.add_argument("--out", type=Path, default=Path("runs"), help="output folder (default: runs/)")
+    r.add_argument("--out", type=out_path, default=Path("runs"), help="output folder (default: runs/)")
     r.add_argument("--no-record", action="store_true", help="do not write a Rerun .rrd recording")
     r.add_argument("--csv", action="store_true", help="also write the time history as CSV")
     r.add_argument("--set", action="append", metavar="TABLE.KEY=VALUE",
@@ -304,7 +365,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("study", help="run a study (the paper's: 3 cases x 4 controllers x 2 plants)")
     s.add_argument("name", choices=["paper"], help="which study")
-    s.add_argument("--out", type=Path, default=Path("runs/study-paper"), help="output folder")
+    s.add_argument("--out", type=out_path, default=Path("runs/study-paper"), help="output folder")
     s.add_argument("--record", action="store_true", help="write one .rrd recording per run")
     s.add_argument("--plants", default="linear,nonlinear,nonlinear-buoyant",
                    help="comma list of linear, nonlinear (neutral ballast), nonlinear-buoyant (B = 308 N)")
@@ -351,35 +412,69 @@ def build_parser() -> argparse.ArgumentParser:
     o.add_argument("--speed", type=finite, default=None, help="initial surge speed in m/s (default U)")
     o.add_argument("--trim", action="store_true",
                    help="start in level-flight trim (speed, pitch, roll, fin) and hold its fin until the schedule")
-    o.add_argument("--out", type=Path, default=Path("runs/openloop.csv"), help="CSV path")
+    o.add_argument("--out", type=out_path, default=Path("runs/openloop.csv"), help="CSV path")
     o.set_defaults(func=_cmd_openloop)
+    for p in sub.choices.values():
+        _add_log_flags(p, top=False)
     return ap
 
 
+def _say(message: str) -> None:
+    """One line on stderr, even when stderr is gone (a closed terminal or pipe)."""
+    try:
+        print(message, file=sys.stderr, flush=True)
+    except (OSError, ValueError):
+        pass
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Run one command; bad input is one line on stderr and status 2, an interrupt 128 + signal."""
+    """Run one command; bad input is one line on stderr and status 2, an unwritable output 74, an
+    interrupt 128 + signal, stdout closed by its reader 141 (quietly)."""
+    try:
+        rc = _main(argv)
+        sys.stdout.flush()
+        return rc
+    except BrokenPipeError:
+        # https://docs.python.org/3/library/signal.html#note-on-sigpipe: point stdout at devnull so
+        # that Python's final flush does not fail again, and exit as a command killed by SIGPIPE
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, ValueError):
+            pass
+        return EXIT_BROKEN_PIPE
+
+
+def _main(argv: list[str] | None) -> int:
     from .experiments.closed_loop import RunInterrupted
 
     try:
         with deferred_signals():
             args = build_parser().parse_args(argv)
+            logs.set_level(args.verbosity)
+            if args.verbosity < logs.VERBOSE:
+                os.environ.setdefault("RUST_LOG", "off")  # the Rerun SDK's log: its errors are reported here
             if getattr(args, "timestep", None) is not None and args.timestep > 0.1:
                 raise InputError(f"openloop: --timestep {args.timestep:g}: must be <= 0.1 s")
             return args.func(args)
     except SystemExit as e:  # argparse: --help, --version and one-line option errors
-        return e.code if isinstance(e.code, int) else 2
+        return e.code if isinstance(e.code, int) else EXIT_BAD_INPUT
     except (Interrupted, RunInterrupted) as e:
-        print(f"auv-sim: {e}", file=sys.stderr)
+        _say(f"auv-sim: {e}")
         return e.exit_status
     except KeyboardInterrupt:
-        print("auv-sim: interrupted", file=sys.stderr)
+        _say("auv-sim: interrupted")
         return 130
     except InputError as e:
-        print(f"auv-sim: error: {e}", file=sys.stderr)
-        return 2
+        _say(f"auv-sim: error: {e}")
+        return EXIT_BAD_INPUT
+    except BrokenPipeError:
+        raise
+    except OutputError as e:
+        _say(f"auv-sim: error: cannot write {e}")
+        return EXIT_IO_ERROR
     except OSError as e:
-        print(f"auv-sim: error: {e.filename or ''}: {e.strerror or e}", file=sys.stderr)
-        return 2
+        _say(f"auv-sim: error: {e.filename or ''}: {e.strerror or e}")
+        return EXIT_BAD_INPUT
 
 
 if __name__ == "__main__":

@@ -29,8 +29,15 @@ POLE_SHAPES = ((0.8, 1.2), (1.0, 1.5), (1.5, 2.0), (2.0, 3.0))
 DEFAULT_SHAPE = POLE_SHAPES[0]
 
 
-class InfeasibleSpecification(ValueError):
-    """The step targets cannot be met within the fin and pitch limits."""
+# The step response every design is measured on lasts this long (s): rise and settling targets
+# must fit in it, or they could not be measured.
+STEP_WINDOW_S = 40.0
+# Overshoot targets accepted (%): a depth overshoot of the whole step or more is not a specification.
+MAX_OVERSHOOT_PCT = 100.0
+
+
+class InfeasibleSpecification(SettingsError):
+    """The step targets cannot be met within the fin and pitch limits (bad input: an InputError)."""
 
 
 @dataclass(frozen=True)
@@ -156,9 +163,20 @@ def design(model: LinearModel, *, step_m: float = 2.0, overshoot_pct: float = 2.
     """
     if rise_time_s is not None and settling_time_s is not None:
         raise ValueError("give rise_time_s or settling_time_s, not both")
-    for label, v in (("step_m", step_m), ("overshoot_pct", overshoot_pct)):
-        if not (math.isfinite(v) and v > 0):
-            raise ValueError(f"{label} must be positive and finite, got {v!r}")
+    for label, v in (("step_m", step_m), ("overshoot_pct", overshoot_pct), ("fin_limit_rad", fin_limit_rad),
+                     ("pitch_limit_rad", pitch_limit_rad), ("rise_time_s", rise_time_s),
+                     ("settling_time_s", settling_time_s)):
+        if v is None and label in ("fin_limit_rad", "rise_time_s", "settling_time_s"):
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not (math.isfinite(v) and v > 0):
+            raise SettingsError(f"reference model: {label} must be a positive finite number, got {v!r}")
+    if overshoot_pct >= MAX_OVERSHOOT_PCT:
+        raise SettingsError(f"reference model: overshoot_pct must be below {MAX_OVERSHOOT_PCT:g} %, "
+                            f"got {overshoot_pct:g}")
+    for label, v in (("rise_time_s", rise_time_s), ("settling_time_s", settling_time_s)):
+        if v is not None and v >= STEP_WINDOW_S:
+            raise SettingsError(f"reference model: {label} must be below {STEP_WINDOW_S:g} s (the step response "
+                                f"a design is measured on), got {v:g}")
     fin_lim = model.fin_limit_rad if fin_limit_rad is None else fin_limit_rad
     key = (model.A.tobytes(), model.B.tobytes(), step_m, overshoot_pct, rise_time_s, settling_time_s,
            fin_lim, pitch_limit_rad)
@@ -231,7 +249,12 @@ def _design(model, step_m, overshoot_pct, rise_time_s, settling_time_s, fin_lim,
         w = solve(lambda w: usage(at(w)) - 1.0, w_lo, w_hi)
         fastest[shape] = (at(w).metrics.settling_time_s, w)
     if not fastest:
-        raise InfeasibleSpecification(f"even omega = {w_lo} rad/s exceeds the limits")
+        slow = at(w_lo)
+        raise InfeasibleSpecification(
+            f"no reference model within the limits: even the slowest one considered (omega = {w_lo:g} rad/s) "
+            f"needs a peak fin of {math.degrees(slow.peak_fin_rad):.3g} deg and pitch of "
+            f"{math.degrees(slow.peak_pitch_rad):.3g} deg for a {step_m:g} m step, beyond the limits "
+            f"({math.degrees(fin_lim):.3g} deg fin, {math.degrees(pitch_limit_rad):.3g} deg pitch)")
     shape = min(fastest, key=lambda k: fastest[k][0])
     w_max = fastest[shape][1]
     if rise_time_s is None and settling_time_s is None:

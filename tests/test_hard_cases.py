@@ -177,3 +177,29 @@ def test_a_damaged_cached_library_is_rebuilt(built_cache, tmp_path, damage):
     assert res.stdout == good_out and res.stdout.startswith("native ")
     assert native.cache_problem(lib) is None and lib.read_bytes() == good
     assert not list(cache.glob(".*part*"))  # the build left no temporary behind
+
+
+# -- design: tracebacks and quiet caps ------------------------------------------------------------
+@pytest.mark.parametrize("argv, message", [
+    (["--step", "1e6"], "design: --step 1e.06.*no reference model within the limits.*1e.06 m step"),
+    (["--fin-limit", "1e-9"], "no reference model within the limits.*1e-09 deg fin"),
+    (["--pitch-limit", "1e-9"], "no reference model within the limits.*1e-09 deg pitch"),
+    (["--overshoot", "1e6"], r"design: --overshoot 1e\+06: must be below 100 %"),
+    (["--settling", "1e9"], r"design: --settling 1e\+09: must be below 40 s"),
+])
+def test_design_refuses_what_it_cannot_design_in_one_line(capsys, argv, message):
+    from auv_sim.cli import main
+
+    assert main(["design", *argv]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert __import__("re").search(message, err), err
+
+
+def test_design_states_a_target_it_cannot_reach(capsys):
+    """Damping is placed in [0.2, 0.999]: a 99 % overshoot target gets the most that gives, and says so
+    (before, the 20 % design was printed as if it met the target)."""
+    from auv_sim.cli import main
+
+    assert main(["design", "--overshoot", "99"]) == 0
+    assert "note: --overshoot 99 is out of the design's reach: got 20" in capsys.readouterr().out
