@@ -48,7 +48,7 @@ def rows(folder: Path) -> list[dict]:
     (("uniform = [0.7, 1.3]", "uniform = [1.3, 0.7]"), r"uniform must be \[low, high\] with low < high"),
     (("normal = [0.1, 0.02]", "normal = [0.1, -0.02]"), r"normal must be \[mean, sd\] with sd > 0"),
     (("{ uniform = [0.7, 1.3] }", "{ gaussian = [1, 2] }"), r"must be a table with one of uniform, normal, choice"),
-    (('"plant.scale.hydrodynamic"', '"plant.scale.hydro"'), r"episode 0 .* unknown coefficient group 'hydro'"),
+    (('"plant.scale.hydrodynamic"', '"plant.scale.hydro"'), r"\[vary\] plant.scale.hydro = 0.7 \(low end\), base scenario pid-step: .* unknown coefficient group 'hydro'"),
     (('"plant.fin_time_constant_s"', '"plant.fin_lag"'), r"\[plant\] unknown key\(s\) fin_lag"),
     (('scenario = ["pid-step", "lqr-step"]', 'scenario = ["pid-step", "nope"]'), r"unknown scenario 'nope'"),
     (("[grid]", "[grids]"), r"unknown table\(s\) grids"),

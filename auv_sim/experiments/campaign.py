@@ -21,12 +21,19 @@ Spec (TOML, validated like scenarios)::
 
 Episode i's draws come from ``SeedSequence(seed, spawn_key=(i,))`` alone, so a row does not depend on
 the number of workers or on which batch ran it; the scenario's own seed (sensor noise) comes from
-the same sequence.
+the same sequence. A ``normal`` with ``bounds`` is sampled exactly as the truncated normal (inverse
+CDF of one uniform draw; ``DRAWS_VERSION`` 2: the rejection sampler of 0.3.0 drew otherwise), and
+its bounds must hold at least ``MIN_BOUNDS_MASS`` of the normal's mass.
+
+``parse`` validates the space of draws, not one draw: every base scenario at every distinct grid
+value, both ends of every uniform and of every normal's bounds (mean +- 10 sd where unbounded), every
+choice; an error names the ``[vary]`` or ``[grid]`` key and the value.
 """
 
 from __future__ import annotations
 
 import copy
+import functools
 import hashlib
 import itertools
 import json
@@ -44,7 +51,11 @@ from ..common.version import VERSION
 from .scenario import load, merged
 
 CAMPAIGN_DIR = Path(campaigns.__file__).parent  # campaigns/ installs as auv_sim.campaigns (editable or not)
-MAX_EPISODES = 1_000_000
+MAX_EPISODES = 1_000_000        # runs (episodes x grid points) in one store
+MAX_GRID_POINTS = 10_000
+DRAWS_VERSION = 2               # bump when the same spec draws other values (in the store's digest)
+UNBOUNDED_SD = 10.0             # an unbounded normal is validated at mean +- this many sd
+MIN_BOUNDS_MASS = 1e-3          # a normal's bounds must hold at least this share of its mass
 DISTRIBUTIONS = ("uniform", "normal", "choice")
 STATUSES = ("ok", "not-settled", "diverged", "left-envelope", "interrupted")
 
@@ -66,11 +77,31 @@ class Campaign:
     text: str = field(default="", repr=False)
 
     @property
+    def spec_digest(self) -> str:
+        """The spec as parsed (what ``spec.toml`` says), without what it refers to."""
+        return _digest({"campaign": [self.name, self.scenario, self.episodes, self.seed, self.duration_s],
+                        "vary": self.vary, "grid": self.grid})
+
+    @functools.cached_property
+    def inputs(self) -> dict[str, str]:
+        """A digest of each thing a row depends on, by label: the spec, every base scenario as
+        parsed, every coefficient set and NN-MRAC weights file they use, the draws and the version."""
+        return input_digests(self)
+
+    @property
     def digest(self) -> str:
-        """What a store's rows depend on: the spec as parsed and the package version."""
-        blob = json.dumps({"campaign": [self.name, self.scenario, self.episodes, self.seed, self.duration_s],
-                           "vary": self.vary, "grid": self.grid, "version": VERSION}, sort_keys=True)
-        return hashlib.sha256(blob.encode()).hexdigest()[:16]
+        """What a store's rows depend on, in one: the digests of :attr:`inputs`."""
+        return _digest(self.inputs)
+
+    @property
+    def bases(self) -> list[str]:
+        """The base scenarios: the [grid] scenarios, or the spec's one."""
+        return list(dict.fromkeys(self.grid.get("scenario", [self.scenario])))
+
+    @property
+    def total(self) -> int:
+        """Rows of a complete store: episodes x grid points."""
+        return self.episodes * math.prod(len(v) for v in self.grid.values())
 
     def grid_points(self) -> list[dict[str, Any]]:
         keys = list(self.grid)
@@ -85,17 +116,11 @@ class Campaign:
             if "uniform" in dist:
                 lo, hi = dist["uniform"]
                 out[key] = float(rng.uniform(lo, hi))
+            elif "normal" in dist and "bounds" in dist:
+                out[key] = _truncated_normal(dist["normal"], dist["bounds"], float(rng.uniform()))
             elif "normal" in dist:
                 mean, sd = dist["normal"]
-                lo, hi = dist.get("bounds", (-math.inf, math.inf))
-                v = float(rng.normal(mean, sd))
-                for _ in range(1000):  # redraw outside the bounds (a truncated normal)
-                    if lo <= v <= hi:
-                        break
-                    v = float(rng.normal(mean, sd))
-                else:
-                    v = float(min(max(v, lo), hi))
-                out[key] = v
+                out[key] = float(rng.normal(mean, sd))
             else:
                 choices = dist["choice"]
                 out[key] = copy.deepcopy(choices[int(rng.integers(len(choices)))])
@@ -105,13 +130,77 @@ class Campaign:
     def episode_scenario(self, episode: int, point: dict[str, Any]):
         """The Scenario of one episode at one grid point."""
         values, scenario_seed = self.draws(episode)
-        base = load(point.get("scenario", self.scenario))
-        changes: dict = {"scenario": {"seed": scenario_seed, "name": f"{self.name}-{episode}"}}
+        sc = self._scenario(point.get("scenario", self.scenario),
+                            {**{k: v for k, v in point.items() if k != "scenario"}, **values},
+                            scenario_seed, f"{self.name}-{episode}")
+        return sc, values
+
+    def _scenario(self, base: str, values: dict[str, Any], seed: int, name: str):
+        changes: dict = {"scenario": {"seed": seed, "name": name}}
         if self.duration_s is not None:
             changes["scenario"]["duration_s"] = self.duration_s
-        for key, v in {**{k: v for k, v in point.items() if k != "scenario"}, **values}.items():
+        for key, v in values.items():
             changes = merged(changes, _nested(key, v))
-        return base.with_changes(**changes), values
+        return load(base).with_changes(**changes)
+
+
+def _digest(obj) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def _truncated_normal(normal: list, bounds: list, u: float) -> float:
+    """The normal(mean, sd) truncated to ``bounds`` at quantile ``u`` (inverse CDF: exact in the tails)."""
+    from scipy.stats import truncnorm
+
+    (mean, sd), (lo, hi) = normal, bounds
+    v = float(truncnorm.ppf(u, (lo - mean) / sd, (hi - mean) / sd, loc=mean, scale=sd))
+    return min(max(v, lo), hi)  # the ppf's last rounding
+
+
+def _bounds_mass(normal: list, bounds: list) -> float:
+    from scipy.stats import norm
+
+    (mean, sd), (lo, hi) = normal, bounds
+    a, b = (lo - mean) / sd, (hi - mean) / sd
+    if a > 0:  # the upper tail: by symmetry, where the lower tail's CDF keeps its precision
+        a, b = -b, -a
+    return float(norm.cdf(b) - norm.cdf(a))
+
+
+def input_digests(c: Campaign) -> dict[str, str]:
+    """Digests of what a campaign's rows depend on, labelled for messages ("base scenario pid-step")."""
+    from ..vehicle.coefficients import resolve
+    from .scenario import design_coefficients
+
+    out = {"spec": c.spec_digest, "version": VERSION, "draws": str(DRAWS_VERSION)}
+    sets: set[str] = set()
+    weights: set[str] = set()
+    for base in c.bases:
+        sc = load(base)
+        out[f"base scenario {base}"] = _digest(sc.raw)
+        sets.update(x for x in (sc.plant["coefficients"], sc.plant["design"]) if x != "auto")
+        if sc.controller["name"].startswith("nn-mrac") and sc.controller["settings"].get("mode") != "online":
+            w = sc.controller["settings"].get("weights")
+            if w is None:
+                from auv_sim.controllers.nn_mrac import weights_path
+                from ..vehicle.linear import from_coefficients
+
+                w = weights_path(from_coefficients(design_coefficients(sc.plant)))
+            weights.add(str(w))
+    for key, values in [*c.grid.items(), *((k, d["choice"]) for k, d in c.vary.items() if "choice" in d)]:
+        if key in ("plant.coefficients", "plant.design"):
+            sets.update(v for v in values if isinstance(v, str) and v != "auto")
+        elif key == "controller.settings.weights":
+            weights.update(v for v in values if isinstance(v, str))
+    for name in sorted(sets):
+        cs = resolve(name)
+        out[f"coefficient set {name}"] = _digest([cs.name, cs.kind, {k: e.value for k, e in cs.entries.items()}])
+    for w in sorted(weights):
+        try:
+            out[f"weights {Path(w).name}"] = hashlib.sha256(Path(w).read_bytes()).hexdigest()[:16]
+        except OSError:
+            out[f"weights {Path(w).name}"] = "missing"
+    return out
 
 
 def _nested(key: str, value) -> dict:
@@ -162,18 +251,28 @@ def parse(doc: dict, path: Path | None = None, text: str = "") -> Campaign:
     grid = doc.get("grid", {})
     if not isinstance(grid, dict):
         raise CampaignError(f"{where}: [grid] must be a table, got {grid!r}")
+    points = 1
     for key, values in grid.items():
         if not isinstance(values, list) or not values:
             raise CampaignError(f"{where}: [grid] {key} must be a non-empty list, got {values!r}")
         if key in vary:
             raise CampaignError(f"{where}: [grid] {key} is also in [vary]")
+        if key == "scenario" and not all(isinstance(v, str) for v in values):
+            bad_v = next(v for v in values if not isinstance(v, str))
+            raise CampaignError(f"{where}: [grid] scenario values must be scenario names or paths, got {bad_v!r}")
+        seen = [json.dumps(v, sort_keys=True) for v in values]
+        if len(set(seen)) != len(seen):
+            dup = next(v for v, s in zip(values, seen) if seen.count(s) > 1)
+            raise CampaignError(f"{where}: [grid] {key} lists {dup!r} more than once")
+        points *= len(values)
+    if points > MAX_GRID_POINTS:
+        raise CampaignError(f"{where}: [grid] has {points:,} grid points, more than the {MAX_GRID_POINTS:,} allowed")
+    if episodes * points > MAX_EPISODES:
+        raise CampaignError(f"{where}: [campaign] episodes = {episodes} x {points:,} grid points = "
+                            f"{episodes * points:,} runs, more than the {MAX_EPISODES:,} allowed")
     c = Campaign(name, scenario, episodes, seed, float(duration) if duration is not None else None,
                  copy.deepcopy(vary), copy.deepcopy(grid), path, text)
-    for point in c.grid_points():  # every key and value must make a valid scenario: check before running
-        try:
-            c.episode_scenario(0, point)
-        except InputError as e:
-            raise CampaignError(f"{where}: episode 0 at {point or 'the base'}: {e}") from None
+    _check_space(c, where)
     return c
 
 
@@ -192,15 +291,86 @@ def _check_distribution(where: str, key: str, dist) -> None:
         v = dist["uniform"]
         if not (isinstance(v, list) and len(v) == 2 and all(map(number, v)) and v[0] < v[1]):
             raise CampaignError(f"{where}: [vary] {key}: uniform must be [low, high] with low < high, got {v!r}")
+        if not math.isfinite(v[1] - v[0]):
+            raise CampaignError(f"{where}: [vary] {key}: uniform {v!r} is wider than a float can hold")
     elif "normal" in dist:
         v = dist["normal"]
-        if not (isinstance(v, list) and len(v) == 2 and all(map(number, v)) and v[1] > 0):
+        if not (isinstance(v, list) and len(v) == 2 and all(map(number, v)) and v[1] > 0
+                and math.isfinite(v[0] + UNBOUNDED_SD * v[1]) and math.isfinite(v[0] - UNBOUNDED_SD * v[1])):
             raise CampaignError(f"{where}: [vary] {key}: normal must be [mean, sd] with sd > 0, got {v!r}")
         b = dist.get("bounds", [-math.inf, math.inf])
-        if not (isinstance(b, list) and len(b) == 2 and b[0] < b[1]
-                and all(isinstance(x, (int, float)) and not isinstance(x, bool) for x in b)):
+        if not (isinstance(b, list) and len(b) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
+                                                            and not math.isnan(x) for x in b) and b[0] < b[1]):
             raise CampaignError(f"{where}: [vary] {key}: bounds must be [low, high] with low < high, got {b!r}")
+        if "bounds" in dist:
+            mass = _bounds_mass(v, b)
+            if not mass >= MIN_BOUNDS_MASS:
+                raise CampaignError(f"{where}: [vary] {key}: bounds {b!r} hold {mass:.2g} of normal {v!r}'s mass, "
+                                    f"less than {MIN_BOUNDS_MASS:g}; centre the normal in its bounds or use uniform")
     else:
         v = dist["choice"]
         if not isinstance(v, list) or not v:
             raise CampaignError(f"{where}: [vary] {key}: choice must be a non-empty list, got {v!r}")
+
+
+def _extremes(dist: dict) -> list[tuple[str, Any]]:
+    """(what, value) pairs that bound a distribution's draws: every value a draw can take lies
+    between two of them (or is one of them, for a choice)."""
+    if "uniform" in dist:
+        lo, hi = dist["uniform"]
+        return [("low end", lo), ("high end", hi)]
+    if "normal" in dist:
+        (mean, sd), (lo, hi) = dist["normal"], dist.get("bounds", (-math.inf, math.inf))
+        reach = f"mean - {UNBOUNDED_SD:g} sd (no bounds)", f"mean + {UNBOUNDED_SD:g} sd (no bounds)"
+        return [("low bound", lo) if math.isfinite(lo) else (reach[0], mean - UNBOUNDED_SD * sd),
+                ("high bound", hi) if math.isfinite(hi) else (reach[1], mean + UNBOUNDED_SD * sd)]
+    return [(f"choice {i}", v) for i, v in enumerate(dist["choice"])]
+
+
+def _centre(dist: dict):
+    if "uniform" in dist:
+        return sum(dist["uniform"]) / 2
+    if "normal" in dist:
+        lo, hi = dist.get("bounds", (-math.inf, math.inf))
+        return min(max(dist["normal"][0], lo), hi)
+    return dist["choice"][0]
+
+
+# keys that cannot change the controller's design: the check builds the controller for the others
+_PLANT_ONLY = ("plant.scale.", "disturbance.", "command.", "envelope.", "scenario.duration_s", "scenario.seed",
+               "plant.fin_time_constant_s", "plant.fin_rate_limit_deg_s", "plant.start", "plant.backend",
+               "plant.heading_hold", "plant.kind")
+
+
+def _check_space(c: Campaign, where: str) -> None:
+    """Every base scenario alone, with each [grid] value and each extreme of each [vary] draw alone,
+    then with every key at its centre (grid: first value) and at the corners of the drawn numbers,
+    must make a valid scenario and controller; an error names the key and the value. Distinct
+    values one at a time, not the product: a 400 x 100 grid is 500 checks per base scenario."""
+    from .experiment import build_controller
+    from .scenario import design_coefficients
+    from ..vehicle.linear import from_coefficients
+
+    keys = {k: [(f"value {i}", v) for i, v in enumerate(vals)] for k, vals in c.grid.items() if k != "scenario"}
+    keys.update({k: _extremes(d) for k, d in c.vary.items()})
+    centre: dict[str, Any] = {k: vals[0] for k, vals in c.grid.items() if k != "scenario"}
+    centre.update({k: _centre(d) for k, d in c.vary.items()})
+    numeric = {k: vals for k, vals in keys.items() if k in c.vary and "choice" not in c.vary[k]}
+    checks: list[tuple[str, dict]] = [("", {})]  # the base alone, then each key alone, then together
+    for key, vals in keys.items():
+        table = "[vary]" if key in c.vary else "[grid]"
+        checks += [(f"{table} {key} = {v!r} ({what})", {key: v}) for what, v in vals]
+    if len(keys) > 1:
+        checks.append(("every [vary] and [grid] key together at its centre", dict(centre)))
+    if len(numeric) > 1:  # the corners where every drawn number sits at its low, or its high, end
+        for end, label in ((0, "low"), (1, "high")):
+            checks.append((f"[vary] {', '.join(numeric)} together at their {label} ends",
+                           {**centre, **{k: v[end][1] for k, v in numeric.items()}}))
+    for base in c.bases:
+        for what, values in checks:
+            try:
+                sc = c._scenario(base, values, 0, f"{c.name}-check")
+                if not what or any(not k.startswith(_PLANT_ONLY) for k in values):
+                    build_controller(sc, from_coefficients(design_coefficients(sc.plant)))
+            except InputError as e:
+                raise CampaignError(f"{where}: {what + ', ' if what else ''}base scenario {base}: {e}") from None

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from ..common.atomic import atomic_path, write_text
+from .campaign import CampaignError
 from .campaign_store import Store
 
 FAILED = ("diverged", "left-envelope", "broached")
@@ -37,13 +38,51 @@ def _summary_rows(cols: dict, mask: np.ndarray) -> list[str]:
     return cells
 
 
+def _numeric(values) -> bool:
+    return all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in values)
+
+
+def _header(campaign, table, store) -> list[str]:
+    points = len(campaign.grid_points())
+    grid = "; ".join(f"{k} = {', '.join(map(str, v))}" for k, v in campaign.grid.items())
+    what = (f"{campaign.episodes} episodes x {points} grid points ({grid}) = {campaign.total} runs" if campaign.grid
+            else f"{campaign.episodes} episodes of {campaign.scenario}")
+    stored = f"{table.num_rows} stored" + (" (all)" if table.num_rows == campaign.total else
+                                           f" of {campaign.total} (run the campaign again to complete it)")
+    lines = [f"# Campaign {campaign.name}", "",
+             f"{what}" + (f" ({campaign.duration_s:g} s)" if campaign.duration_s else "")
+             + f", seed {campaign.seed}; {stored}. Failed = diverged or left the envelope; percentiles over the "
+             "episodes where the figure exists (settling: settled episodes)."]
+    if store.changed:
+        lines += ["", f"Note: {', '.join(store.changed)} changed since these rows were run; "
+                  "replay refuses them (it would run other episodes)."]
+    if store.problems:
+        lines += ["", "## Skipped", ""] + [f"- {p}" for p in store.problems]
+    return lines
+
+
+def _worst(cols: dict, label: np.ndarray, per_label: int = 3) -> list[int]:
+    """The worst rows of each controller / grid point: failed first, then not settled, then the
+    longest settling time; ties by episode."""
+    settle = cols.get("settling_time_s", np.full(len(label), np.nan))
+    rank = [(0 if s in FAILED else 1 if not math.isfinite(v) else 2, -v if math.isfinite(v) else 0.0, int(e))
+            for v, s, e in zip(settle, cols["status"], cols["episode"])]
+    out = []
+    for name in sorted(set(label)):
+        rows = sorted(np.flatnonzero(label == name), key=lambda k: rank[k])
+        out += [int(k) for k in rows[:per_label]]
+    return out
+
+
 def write_report(folder: Path) -> Path:
-    """Write ``report.md`` and ``ecdf-settling.png`` in the campaign folder; return the report's path."""
+    """Write ``report.md`` and ``ecdf-settling.png`` in the campaign folder; return the report's path.
+    Rows that do not fit the spec and damaged parts are skipped and named (stderr and the report)."""
     store = Store(folder)
     campaign = store.campaign()
     table = store.table()
     if table is None:
-        raise FileNotFoundError(f"{folder}: no results yet (run the campaign first)")
+        raise CampaignError(f"{folder}: no results yet (run the campaign first)"
+                            + (f"; {len(store.problems)} part(s) or row(s) skipped" if store.problems else ""))
     cols = {name: np.array(table.column(name).to_pylist(), dtype=object) for name in table.column_names}
     for key, _ in FIGURES:
         if key in cols:
@@ -52,18 +91,15 @@ def write_report(folder: Path) -> Path:
                       zip(cols["controller"], cols.get("grid.scenario", [""] * len(cols["controller"])))])
     head = "| | episodes | failed | not settled | " + " | ".join(f"{t} p5 / p50 / p95" for _, t in FIGURES) + " |"
     rule = "|---|---:|---:|---:|" + "---:|" * len(FIGURES)
-    lines = [f"# Campaign {campaign.name}", "",
-             f"{table.num_rows} episodes of {campaign.scenario}"
-             + (f" ({campaign.duration_s:g} s)" if campaign.duration_s else "")
-             + f", seed {campaign.seed}; failed = diverged or left the envelope; percentiles over the "
-             "episodes where the figure exists (settling: settled episodes).", "", "## Per controller", "", head, rule]
+    lines = _header(campaign, table, store) + ["", "## Per controller", "", head, rule]
     for name in sorted(set(label)):
         lines.append(f"| {name} | " + " | ".join(_summary_rows(cols, label == name)) + " |")
     for key in [k for k in cols if k.startswith("vary.")]:
-        values = np.asarray(cols[key], dtype=float) if all(isinstance(v, (int, float)) for v in cols[key]) else None
+        values = np.asarray(cols[key], dtype=float) if _numeric(cols[key]) else None
         lines += ["", f"## By {key[5:]}", "", "| controller | bin | " + head[4:], "|---|---|" + rule[5:]]
         if values is None:
-            bins = [(str(v), cols[key] == v) for v in sorted(set(cols[key]))]
+            text = np.array([str(v) for v in cols[key]])
+            bins = [(v, text == v) for v in sorted(set(text))]
         else:
             edges = np.linspace(values.min(), values.max(), 6)
             bins = [(f"{edges[b]:.3g} to {edges[b + 1]:.3g}",
@@ -72,18 +108,16 @@ def write_report(folder: Path) -> Path:
         for name in sorted(set(label)):
             for text, mask in bins:
                 lines.append(f"| {name} | {text} | " + " | ".join(_summary_rows(cols, mask & (label == name))) + " |")
-    worst = np.argsort([-(v if math.isfinite(v) else 1e9) if s not in FAILED else -2e9
-                        for v, s in zip(cols.get("settling_time_s", np.zeros(len(label))), cols["status"])])[:10]
-    lines += ["", "## Worst episodes", "", "| controller | episode | grid | status | settle (s) | replay |",
-              "|---|---:|---:|---|---:|---|"]
-    for k in worst:
+    lines += ["", "## Worst episodes (three per controller and grid point)", "",
+              "| controller | episode | grid | status | settle (s) | replay |", "|---|---:|---:|---|---:|---|"]
+    for k in _worst(cols, label):
         st = cols["settling_time_s"][k] if "settling_time_s" in cols else math.nan
         lines.append(f"| {label[k]} | {cols['episode'][k]} | {cols['grid'][k]} | {cols['status'][k]} | "
                      f"{st:.3g} | `auv-sim campaign replay {folder} {cols['episode'][k]} --grid {cols['grid'][k]}` |")
     figures = ["ecdf-settling.png"]
     _ecdf(Path(folder) / "ecdf-settling.png", cols, label)
     for key in [k for k in cols if k.startswith("vary.")]:
-        if all(isinstance(v, (int, float)) for v in cols[key]):
+        if _numeric(cols[key]):
             name = f"scatter-settling-{key[5:].replace('.', '_')}.png"
             _scatter(Path(folder) / name, cols, label, key)
             figures.append(name)
