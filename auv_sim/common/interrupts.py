@@ -2,10 +2,10 @@
 
 Python raises KeyboardInterrupt wherever the main thread happens to be; inside a ctypes callback
 that exception is printed and swallowed ("Exception ignored on calling ctypes callback function"),
-so one RK4 stage silently runs without hydrodynamics. Inside :func:`deferred_signals` SIGINT and
-SIGTERM only record the signal; the loops call :func:`raise_if_interrupted` between steps, and the
-block raises :class:`Interrupted` on exit if nobody did. A second signal while one is pending
-raises at once (the user insists).
+so one RK4 stage silently runs without hydrodynamics. Inside :func:`deferred_signals` SIGINT,
+SIGTERM and SIGHUP (a closed terminal or ssh session: treated as SIGTERM) only record the signal;
+the loops call :func:`raise_if_interrupted` between steps, and the block raises :class:`Interrupted`
+on exit if nobody did. A second signal while one is pending raises at once (the user insists).
 """
 
 from __future__ import annotations
@@ -14,13 +14,13 @@ import signal
 import threading
 from contextlib import contextmanager
 
-SIGNALS = (signal.SIGINT, signal.SIGTERM)
+SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
 _pending: list[int] = []  # signals received and not yet raised
 _active = False
 
 
 class Interrupted(KeyboardInterrupt):
-    """SIGINT or SIGTERM, raised at a clean point; ``exit_status`` is 128 + the signal number."""
+    """SIGINT, SIGTERM or SIGHUP, raised at a clean point; ``exit_status`` is 128 + the signal number."""
 
     def __init__(self, signum: int):
         super().__init__(f"interrupted by {signal.Signals(signum).name}")
@@ -42,7 +42,7 @@ def raise_if_interrupted() -> None:
 
 @contextmanager
 def deferred_signals():
-    """Defer SIGINT and SIGTERM to the next :func:`raise_if_interrupted` (main thread; re-entrant)."""
+    """Defer SIGINT, SIGTERM and SIGHUP to the next :func:`raise_if_interrupted` (main thread; re-entrant)."""
     global _active
     if _active or threading.current_thread() is not threading.main_thread():
         yield

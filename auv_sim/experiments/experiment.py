@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -105,10 +104,10 @@ def run_scenario(sc: Scenario, *, record_path: Path | None = None, progress: boo
     model, ctrl, reference, plant, initial, env = p.model, p.controller, p.reference, p.plant, p.initial, p.envelope
     bar = None
     if progress:
-        from tqdm import tqdm
+        from ..common.logs import progress_bar
 
-        bar = tqdm(total=int(round(sc.duration_s / sc.physics_timestep_s)), desc=sc.name, unit="step",
-                   file=sys.stderr, leave=False)
+        bar = progress_bar(total=int(round(sc.duration_s / sc.physics_timestep_s)), desc=sc.name, unit="step",
+                           leave=False)
     t0 = time.perf_counter()
     outcome = None
     try:

@@ -1,20 +1,21 @@
 """What a run writes, and how: its files form a set (recording, JSON, CSV) that is written under
 temporary names and renamed into place together, so a kill leaves either the previous set or the
-new one, never a truncated file, and a rerun never leaves a stale member beside new ones."""
+new one, never a truncated file, and a rerun never leaves a stale member beside new ones (it
+removes them, and the command line says which)."""
 
 from __future__ import annotations
 
 import csv
 import functools
 import json
-import os
 import subprocess
 from pathlib import Path
 
 import numpy as np
 
 from ..common.version import VERSION as __version__
-from ..common.atomic import temporary_name
+from ..common.atomic import check_replaceable, replace, sync_folder, temporary_name
+from ..common.errors import OutputError
 
 RUN_SUFFIXES = (".rrd", ".json", ".csv")
 # Closed-loop CSV columns: (header with units, signal, absolute?) -- depths are written as NED
@@ -29,13 +30,18 @@ CSV_COLUMNS = (
 
 
 class OutputSet:
-    """The files ``folder/STEM.SUFFIX`` of one run. :meth:`path` gives a temporary name to write a
-    member to; :meth:`commit` renames every written member into place and removes the members this
-    run did not write; :meth:`discard` removes the temporary files."""
+    """The files ``folder/STEM.SUFFIX`` of one run. :meth:`write` (or :meth:`path`) writes a member
+    under a temporary name; :meth:`commit` renames every written member into place (flushed to disk)
+    and removes the members this run did not write, listing them in ``removed``; :meth:`discard`
+    removes the temporary files. A member that exists as a FIFO, device or folder is refused up front."""
 
     def __init__(self, folder: Path, stem: str, suffixes=RUN_SUFFIXES):
         self.folder, self.stem, self.suffixes = Path(folder), stem, tuple(suffixes)
         self._written: dict[str, Path] = {}
+        self.failed: list[OutputError] = []  # members whose writing failed (not committed)
+        self.removed: list[Path] = []  # members of an earlier run that the last commit removed
+        for suffix in self.suffixes:
+            check_replaceable(self.final(suffix), "--out")
 
     def final(self, suffix: str) -> Path:
         return self.folder / f"{self.stem}{suffix}"
@@ -44,19 +50,39 @@ class OutputSet:
         if suffix not in self.suffixes:
             raise ValueError(f"{suffix!r} is not one of {self.suffixes}")
         if suffix not in self._written:
-            self._written[suffix] = temporary_name(self.final(suffix))
+            try:
+                self._written[suffix] = temporary_name(self.final(suffix))
+            except OSError as e:
+                raise OutputError.wrap(e, self.final(suffix)) from e
         return self._written[suffix]
 
+    def write(self, suffix: str, writer) -> bool:
+        """``writer(path)`` writes the member ``suffix``; if it fails with an OSError (a full disk, a
+        read-only folder) the member is dropped, the error kept in ``failed`` (naming the final file)
+        and False returned, so that the other members can still be written and committed."""
+        try:
+            writer(self.path(suffix))
+            return True
+        except OSError as e:
+            tmp = self._written.pop(suffix, None)
+            if tmp is not None:
+                tmp.unlink(missing_ok=True)  # frees the space it took for the members still to come
+            self.failed.append(OutputError.wrap(e, self.final(suffix)))
+            return False
+
     def commit(self) -> list[Path]:
-        out = []
-        for suffix in self.suffixes:
-            final = self.final(suffix)
-            if suffix in self._written:
-                os.replace(self._written[suffix], final)
-                out.append(final)
-            else:
-                final.unlink(missing_ok=True)
-        self._written.clear()
+        out, self.removed = [], []
+        try:
+            for suffix in self.suffixes:
+                final = self.final(suffix)
+                if suffix in self._written:
+                    replace(self._written.pop(suffix), final)
+                    out.append(final)
+                elif final.exists() or final.is_symlink():
+                    final.unlink()
+                    self.removed.append(final)
+        finally:
+            sync_folder(self.folder)
         return out
 
     def discard(self) -> None:

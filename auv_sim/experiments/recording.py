@@ -3,6 +3,8 @@ vehicle's pose with its hull mesh, against simulation time. Open with ``rerun FI
 
 from __future__ import annotations
 
+import errno
+import os
 import uuid
 from pathlib import Path
 
@@ -11,6 +13,7 @@ import numpy as np
 import rerun as rr
 
 from ..common.atomic import atomic_path
+from ..common.errors import OutputError
 from ..vehicle.plant import MODEL_PATH, STERN_PLANES
 
 TIMELINE = "sim_time"
@@ -71,13 +74,30 @@ def write_recording(path: Path, result, scenario=None) -> Path:
     name = scenario.name if scenario is not None else "run"
     with atomic_path(path) as tmp:
         rec = rr.RecordingStream(name, recording_id=uuid.uuid4())
-        rec.save(str(tmp), default_blueprint=blueprint())
         try:
-            _log_run(rec, result, name)
-        finally:
-            rec.flush()
-            rec.disconnect()
+            rec.save(str(tmp), default_blueprint=blueprint())
+            try:
+                _log_run(rec, result, name)
+            finally:
+                rec.flush()
+                rec.disconnect()
+        except RuntimeError as e:  # the SDK's file writer stopped: it says why only in its log
+            raise _save_error(e, path) from e
     return path
+
+
+def _save_error(error: RuntimeError, path: Path) -> OutputError:
+    """The Rerun SDK's failure to write ``path`` as an :class:`OutputError`; a nearly full device
+    is named as such (ENOSPC), since the SDK's exception does not carry the errno."""
+    try:
+        st = os.statvfs(path.parent)
+        free = st.f_bavail * st.f_frsize
+    except OSError:
+        free = None
+    if free is not None and free < 16 * 2**20:
+        return OutputError(errno.ENOSPC, f"{os.strerror(errno.ENOSPC)} ({free // 1024} kB free; the Rerun "
+                                         f"SDK's writer stopped: {error})", path)
+    return OutputError(errno.EIO, f"the Rerun SDK could not write it ({error})", path)
 
 
 def _log_run(rec, result, name: str) -> None:

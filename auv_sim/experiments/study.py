@@ -8,7 +8,6 @@ import hashlib
 import io
 import json
 import math
-import sys
 import time
 from pathlib import Path
 
@@ -77,7 +76,7 @@ def run_study(out: Path, controllers=("mrac", "nn-mrac", "nn-mrac-offline", "pid
 
     Each finished run is stored at once in ``out/runs/`` (its JSON record and its time history), so
     an interrupted study keeps what it finished and a rerun does only what is missing."""
-    from tqdm import tqdm
+    from ..common.logs import progress_bar
 
     check_options(controllers, plants)
     out = output_folder(out, "--out")
@@ -85,7 +84,7 @@ def run_study(out: Path, controllers=("mrac", "nn-mrac", "nn-mrac-offline", "pid
     runs = list(study_runs(controllers, plants))
     results, reused = [], 0
     t0 = time.perf_counter()
-    for plant, case, ctrl, sc in tqdm(runs, desc="study", unit="run", file=sys.stderr):
+    for plant, case, ctrl, sc in progress_bar(runs, desc="study", unit="run"):
         rec = out / "recordings" / f"{sc.name}.rrd" if record else None
         key = run_key(sc)
         stored = None if force else _load_run(store, sc, key)
