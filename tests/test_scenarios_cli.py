@@ -90,7 +90,7 @@ def test_cli_list_and_openloop(tmp_path, capsys):
     csv = tmp_path / "o.csv"
     assert main(["openloop", "--schedule", "0:0", "1:-4", "2:0", "--duration", "3", "--out", str(csv)]) == 0
     header = csv.read_text().splitlines()[0]
-    assert header == "t_s,x_m,z_m,theta_rad,u_mps,w_mps,q_rad_s,fin_cmd_rad,fin_rad"
+    assert header == "t_s,x_m,depth_m,depth_change_m,theta_rad,u_mps,w_mps,q_rad_s,fin_cmd_rad,fin_rad"
 
 
 def test_cli_bad_input_is_a_clear_error(capsys):

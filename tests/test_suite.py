@@ -162,6 +162,67 @@ def test_bad_names_and_actions_are_refused_by_name():
         env.step(np.array([math.nan]))
 
 
+@pytest.mark.parametrize("action, match", [
+    (0.05, r"shape \(\); expected \(1,\)"), (np.zeros((1, 1)), r"shape \(1, 1\); expected \(1,\)"),
+    (np.zeros(2), r"shape \(2,\); expected \(1,\)"), (np.array([True]), "must be a number.*bool"),
+    (np.array(["0.1"]), "must be a number"), (np.array([None]), "must be a number"),
+    (np.array([math.inf]), "one finite stern-plane angle.*inf"), (np.array([-math.nan]), "finite.*nan"),
+])
+def test_the_action_contract_refuses_what_it_would_have_to_guess(action, match):
+    """A wrong shape is never reshaped, a non-number or a non-finite angle never reaches the plant:
+    each is a ValueError naming it, and the episode is left as it was."""
+    env = suite.load("remus", "depth_step")
+    env.reset()
+    before = env.physics.raw_row()
+    with pytest.raises(ValueError, match=match):
+        env.step(action)
+    np.testing.assert_array_equal(env.physics.raw_row(), before)
+
+
+def test_an_action_beyond_the_fin_limit_is_clipped_and_counted():
+    """5 rad (and -5 rad) step exactly as the limit does, each counted once; an action at the limit
+    is not clipped; the count starts again at the next episode."""
+    lim = suite.load("remus", "depth_step").action_spec().maximum
+    runs = {}
+    for name, scale in (("beyond", 5.0 / lim[0]), ("at", 1.0)):
+        env = suite.load("remus", "depth_step")
+        env.reset()
+        for sign in (1.0, -1.0, 1.0):
+            env.step(sign * scale * lim)
+        runs[name] = (env.physics.history(), env.physics.actions_clipped)
+        env.reset()
+        assert env.physics.actions_clipped == 0
+    np.testing.assert_array_equal(runs["beyond"][0]["z"], runs["at"][0]["z"])
+    np.testing.assert_array_equal(runs["beyond"][0]["fin_cmd"], runs["at"][0]["fin_cmd"])
+    assert runs["beyond"][1] == 3 and runs["at"][1] == 0
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_physics_copy_steps_as_the_original_and_apart_from_it(task):
+    """dm_control's Physics.copy wrapped a bare MjData (AttributeError: no plant). Now: a copy made
+    12 s into an episode (past the first command change, the task's draws applied) steps exactly as
+    the original under the same fin commands, and stepping the copy leaves the original alone."""
+    env = suite.load("remus", task, task_kwargs={"random": 2})
+    env.reset()
+    actions = random_actions(env, 5)
+    for _ in range(600):
+        env.step(next(actions))
+    original = env.physics
+    copy = original.copy()
+    assert copy.plant is not original.plant and not np.shares_memory(copy.data.qpos, original.data.qpos)
+    np.testing.assert_array_equal(copy.raw_row(), original.raw_row())
+    frozen = original.raw_row()
+    for physics in (copy, original):
+        for a in (0.1, -0.2, 0.05):
+            physics.set_control(a)
+            physics.step(50)
+        if physics is copy:
+            np.testing.assert_array_equal(original.raw_row(), frozen)  # the copy's steps left it alone
+    np.testing.assert_array_equal(copy.raw_row(), original.raw_row())
+    np.testing.assert_array_equal(copy.history()["z"], original.history()["z"])
+    assert original.copy(share_model=True).time() == original.time()
+
+
 def _conformance_case(task):
     class Conformance(test_utils.EnvironmentTestMixin, absltest.TestCase):
         """dm_env's own conformance tests; the long sequence runs into a broach (full rise)."""

@@ -12,19 +12,23 @@ from ..common.step_response import StepMetrics, step_metrics
 
 @dataclass(frozen=True)
 class RunMetrics:
+    """The figures of one run, exact in memory; :meth:`as_json` rounds them (docs/metrics.md, where
+    every field is defined). Errors are depth - target (> 0: too deep), so the unsigned figures
+    below (|e|, e^2, RMS) do not depend on the sign."""
+
     rise_time_s: float          # 10-90 % of the step
     overshoot_pct: float        # beyond the final command, % of the step
     settling_time_s: float      # last entry into the 2 % band (inf if never settled), from the step
-    steady_state_error_m: float  # mean |command - depth| over the last 10 % of the run
-    iae_m_s: float              # integral |command - depth| dt
-    ise_m2_s: float             # integral (command - depth)^2 dt
+    steady_state_error_m: float  # mean |depth - command| over the last 10 % of the window
+    iae_m_s: float              # integral |depth - command| dt
+    ise_m2_s: float             # integral (depth - command)^2 dt
     rms_ref_error_m: float      # RMS (depth - reference-model depth)
-    max_ref_error_m: float
+    max_ref_error_m: float      # max |depth - reference-model depth|
     peak_fin_deg: float
     rms_fin_deg: float
     saturation_time_s: float    # time with the fin, commanded or actual, at its limit
     peak_pitch_deg: float
-    rms_cmd_error_m: float = math.nan       # RMS (command - depth): the headline tracking figure
+    rms_cmd_error_m: float = math.nan       # RMS (depth - command): the headline tracking figure
     fin_reversals_per_s: float = math.nan   # direction reversals of the commanded fin (moves > 0.05 deg)
     rms_fin_rate_deg_s: float = math.nan    # RMS rate of the commanded fin
     max_roll_deg: float = math.nan          # largest |roll|
@@ -38,12 +42,24 @@ class RunMetrics:
         return asdict(self)
 
     def as_json(self) -> dict:
-        """The figures for JSON: no Infinity or NaN (null instead), and explicit flags for what a
-        null means: ``settled`` (within 2 % by the end), ``rose`` (reached 90 % of the step)."""
-        d = {k: (v if math.isfinite(v) else None) for k, v in asdict(self).items()}
+        """The figures for JSON, each to :data:`JSON_DIGITS` significant digits; no Infinity or NaN
+        (null instead), and explicit flags for what a null means: ``settled`` (within 2 % by the
+        end), ``rose`` (reached 90 % of the step)."""
+        d = {k: significant(v) for k, v in asdict(self).items()}
         d["settled"] = math.isfinite(self.settling_time_s)
         d["rose"] = math.isfinite(self.rise_time_s)
         return d
+
+
+# Significant digits of a figure in JSON: 6 keep every digit a 0.01 s step or a float64 sum of them
+# means (11.38 s, not 11.380000000000711) and no more; the in-memory figures stay exact.
+JSON_DIGITS = 6
+
+
+def significant(v: float, digits: int = JSON_DIGITS) -> float | None:
+    """``v`` rounded to ``digits`` significant digits (a float), or None where it is not finite."""
+    v = float(v)
+    return float(f"{v:.{digits}g}") if math.isfinite(v) else None
 
 
 def metrics_from_json(d: dict) -> RunMetrics:
@@ -91,7 +107,8 @@ def fin_chatter(t, fin_cmd, hysteresis_rad: float = CHATTER_HYSTERESIS_RAD) -> t
 def compute(t, depth, command, reference, fin, fin_limit_rad, pitch, *, step_time_s=0.0, step_m=None,
             band=0.02, fin_cmd=None, roll=None, yaw=None, drift=None,
             margins=(math.nan, math.nan, math.nan)) -> RunMetrics:
-    """Metrics over t >= step_time_s of depth (relative to the datum) against a step of ``step_m``.
+    """Metrics over t >= step_time_s of depth against a step of ``step_m`` (depth, command and
+    reference on one datum: the run's are depth changes from the start).
     A zero step (a depth hold) has no rise, overshoot or settling figures (NaN). The fin counts as
     saturated while the actual fin or the command ``fin_cmd`` (rad) is at the limit. Chatter, roll,
     yaw (rad) and ``drift`` (an adaptive controller's |K - K(0)| history) are over the whole run."""
@@ -114,7 +131,7 @@ def compute(t, depth, command, reference, fin, fin_limit_rad, pitch, *, step_tim
         sm = StepMetrics(math.nan, math.nan, math.nan, float(depth[-1] - y0))
     else:
         sm = step_metrics(tt, depth - y0, step, band, final=(command[-1] - y0) / step)
-    err = command - depth
+    err = depth - command  # the project's sign (docs/metrics.md); every figure of it is unsigned
     dt = np.diff(t, prepend=t[0])
     tail = tt >= 0.9 * tt[-1]
     sat = (np.abs(fin) >= fin_limit_rad * (1 - 1e-6)) | (np.abs(fin_cmd) >= fin_limit_rad)

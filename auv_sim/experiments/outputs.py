@@ -18,14 +18,18 @@ from ..common.atomic import check_replaceable, replace, sync_folder, temporary_n
 from ..common.errors import OutputError
 
 RUN_SUFFIXES = (".rrd", ".json", ".csv")
-# Closed-loop CSV columns: (header with units, signal, absolute?) -- depths are written as NED
-# depth (z_m, like the open-loop CSV); the run's signals hold them relative to the start depth.
+# Closed-loop CSV columns: (header with units, signal, datum). Depths follow docs/metrics.md:
+# ``depth_m`` and every ``depth_*_m`` / ``*_reference_m`` is NED depth below the surface ("surface":
+# the start depth added to the run's signals, which hold changes from the start), ``depth_change_m``
+# is depth - start depth ("start"); the open-loop CSV has the same two depth columns.
 CSV_COLUMNS = (
-    ("t_s", "t", False), ("x_m", "x", False), ("y_m", "y", False), ("z_m", "z", True),
-    ("phi_rad", "phi", False), ("theta_rad", "theta", False), ("psi_rad", "psi", False),
-    ("u_mps", "u", False), ("w_mps", "w", False), ("q_rad_s", "q", False),
-    ("fin_cmd_rad", "fin_cmd", False), ("fin_rad", "fin", False), ("controller_cmd_rad", "controller_cmd", False),
-    ("depth_cmd_m", "depth_cmd", True), ("depth_ref_m", "depth_ref", True), ("ctrl_ref_m", "ctrl_ref", True),
+    ("t_s", "t", None), ("x_m", "x", None), ("y_m", "y", None), ("depth_m", "z", "surface"),
+    ("depth_change_m", "z", "start"),
+    ("phi_rad", "phi", None), ("theta_rad", "theta", None), ("psi_rad", "psi", None),
+    ("u_mps", "u", None), ("w_mps", "w", None), ("q_rad_s", "q", None),
+    ("fin_cmd_rad", "fin_cmd", None), ("fin_rad", "fin", None), ("controller_cmd_rad", "controller_cmd", None),
+    ("depth_command_m", "depth_cmd", "surface"), ("depth_reference_m", "depth_ref", "surface"),
+    ("controller_reference_m", "ctrl_ref", "surface"),
 )
 
 
@@ -106,14 +110,16 @@ def source_commit() -> str | None:
 
 
 def run_record(exp, changes: dict | None = None) -> dict:
-    """The run JSON: status, provenance (version, commit, scenario, seed, command-line changes) and
-    the metrics (null where the run did not finish; no Infinity)."""
+    """The run JSON: status, provenance (version, commit, scenario, seed, command-line changes), the
+    start depth (the datum of the run's depth changes) and the metrics (null where the run did not
+    finish; no Infinity). Computed figures are rounded as docs/metrics.md says; inputs are as given."""
     sc, res = exp.scenario, exp.result
     t = res["t"]
     return {
         "status": exp.status, "message": exp.error or None,
         "scenario": sc.name, "scenario_file": str(sc.path) if sc.path else None, "changes": changes or {},
         "seed": sc.seed, "duration_s": sc.duration_s, "simulated_s": round(float(t[-1]), 9) if len(t) else 0.0,
+        "start_depth_m": res.start_depth_m,
         "controller": res.meta.get("controller"), "plant": res.meta.get("plant"),
         "coefficients": res.meta.get("coefficients"), "design": res.meta.get("design"),
         "auv_sim_version": __version__, "commit": source_commit(), "wall_s": round(exp.seconds, 3),
@@ -126,9 +132,9 @@ def write_json(path: Path, record: dict) -> None:
 
 
 def write_csv(path: Path, result) -> None:
-    """The time history at the physics rate, SI units in the header; depths are NED depth (m)."""
+    """The time history at the physics rate, SI units in the header; depths as :data:`CSV_COLUMNS`."""
     s, z0 = result.signals, result.start_depth_m
-    cols = [np.asarray(s[key]) + (z0 if absolute else 0.0) for _, key, absolute in CSV_COLUMNS]
+    cols = [np.asarray(s[key]) + (z0 if datum == "surface" else 0.0) for _, key, datum in CSV_COLUMNS]
     with path.open("w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
         w.writerow([h for h, _, _ in CSV_COLUMNS])

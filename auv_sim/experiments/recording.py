@@ -1,5 +1,9 @@
 """Rerun recordings of runs: depth, reference, command, pitch, fin, error, adaptive terms and the
-vehicle's pose with its hull mesh, against simulation time. Open with ``rerun FILE.rrd``."""
+vehicle's pose with its hull mesh, against simulation time. Open with ``rerun FILE.rrd``.
+
+Conventions (docs/metrics.md): ``depth/*`` is NED depth (m, down), ``depth_change_m`` depth - start
+depth, ``error/*`` depth - target (> 0: too deep). Rerun's plots cannot invert an axis (a reversed
+ScalarAxis range is swapped back), so the depth plot draws ``elevation/*`` = -depth: a dive goes down."""
 
 from __future__ import annotations
 
@@ -18,6 +22,7 @@ from ..vehicle.plant import MODEL_PATH, STERN_PLANES
 
 TIMELINE = "sim_time"
 ROOT = "remus"  # the one entity root of a recording
+ELEVATION_TITLE = "elevation = -depth (m, up is shallower: a dive goes down)"
 
 
 def _fins(m: mujoco.MjModel) -> list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]:
@@ -52,7 +57,7 @@ def blueprint():
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
-                rrb.TimeSeriesView(origin=f"{ROOT}/depth", name="depth (m, down)"),
+                rrb.TimeSeriesView(origin=f"{ROOT}/elevation", name=ELEVATION_TITLE),
                 rrb.TimeSeriesView(origin=f"{ROOT}/pitch", name="pitch (deg, bow up)"),
                 rrb.TimeSeriesView(origin=f"{ROOT}/fin", name="stern plane (deg, > 0 dives)"),
             ),
@@ -100,6 +105,25 @@ def _save_error(error: RuntimeError, path: Path) -> OutputError:
     return OutputError(errno.EIO, f"the Rerun SDK could not write it ({error})", path)
 
 
+def scalar_series(result) -> dict[str, np.ndarray]:
+    """The plotted scalars of a run by entity path under ``remus/`` (the module docstring's conventions)."""
+    s, z0, deg = result.signals, result.start_depth_m, np.degrees
+    depths = {"actual_m": s["z"], "reference_m": s["depth_ref"], "command_m": s["depth_cmd"],
+              "controller_reference_m": s["ctrl_ref"]}  # changes from the start depth
+    out = {f"depth/{k}": v + z0 for k, v in depths.items()}
+    out.update({f"elevation/{k}": -(v + z0) for k, v in depths.items()})
+    out.update({
+        "depth_change_m": s["z"], "error/reference_m": s["z"] - s["depth_ref"],
+        "error/command_m": s["z"] - s["depth_cmd"], "pitch/theta_deg": deg(s["theta"]),
+        "fin/commanded_deg": deg(s["fin_cmd"]), "fin/actual_deg": deg(s["fin"]),
+        "fin/controller_deg": deg(s["controller_cmd"]), "speed/u_mps": s["u"], "speed/w_mps": s["w"],
+        "attitude/roll_deg": deg(s["phi"]), "attitude/yaw_deg": deg(s["psi"]),
+    })
+    for key, v in result.telemetry.items():
+        out[f"controller/{key}"] = v
+    return out
+
+
 def _log_run(rec, result, name: str) -> None:
     rec.send_recording_name(name)
     rec.log(f"{ROOT}/world", rr.ViewCoordinates.RIGHT_HAND_Z_DOWN, static=True)  # NED
@@ -111,30 +135,20 @@ def _log_run(rec, result, name: str) -> None:
     meta = dict(result.meta)
     if not result.complete:
         meta["note"] = result.note
-    meta["units"] = "SI; depths are NED depth (m, down), angles in degrees, speeds in m/s"
+    meta["units"] = ("SI; depth/* is NED depth (m, down), depth_change_m depth - start depth, elevation/* "
+                     "-depth (the plot); error/* is depth - target (> 0: too deep); angles in degrees, "
+                     "speeds in m/s")
     rec.log(f"{ROOT}/info", rr.TextDocument("\n".join(f"{k}: {v}" for k, v in meta.items())), static=True)
     s = result.signals
-    z0 = result.start_depth_m
     times = rr.TimeColumn(TIMELINE, duration=s["t"])
-    deg = np.degrees
-    scalars = {
-        "depth/actual_m": s["z"] + z0, "depth/reference_m": s["depth_ref"] + z0,
-        "depth/command_m": s["depth_cmd"] + z0, "depth/controller_reference_m": s["ctrl_ref"] + z0,
-        "error/tracking_m": s["z"] - s["depth_ref"], "error/command_m": s["depth_cmd"] - s["z"],
-        "pitch/theta_deg": deg(s["theta"]),
-        "fin/commanded_deg": deg(s["fin_cmd"]), "fin/actual_deg": deg(s["fin"]),
-        "fin/controller_deg": deg(s["controller_cmd"]), "speed/u_mps": s["u"], "speed/w_mps": s["w"],
-        "attitude/roll_deg": deg(s["phi"]), "attitude/yaw_deg": deg(s["psi"]),
-    }
-    for key, v in result.telemetry.items():
-        scalars[f"controller/{key}"] = v
+    scalars = scalar_series(result)
     for ent, v in scalars.items():
         v = np.asarray(v, dtype=float)
         ok = np.isfinite(v)
         if ok.any():
             rec.send_columns(f"{ROOT}/{ent}", indexes=[rr.TimeColumn(TIMELINE, duration=s["t"][ok])],
                              columns=rr.Scalars.columns(scalars=v[ok]))
-    pos = np.stack([s["x"], s["y"], s["z"] + z0], axis=1)
+    pos = np.stack([s["x"], s["y"], s["z"] + result.start_depth_m], axis=1)
     q = result.quat  # [w x y z] -> rerun's [x y z w]
     rec.send_columns(body, indexes=[times],
                      columns=rr.Transform3D.columns(translation=pos, quaternion=q[:, [1, 2, 3, 0]]))

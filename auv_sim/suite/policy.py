@@ -35,8 +35,8 @@ def controller_policy(env, name: str, settings: Mapping[str, Any] | None = None)
             ctrl.reset()
             state["t"] = 0.0
         o = time_step.observation
-        x = np.array((float(o["w_mps"]), float(o["q_rad_s"]), float(o["depth_m"]), float(o["pitch_rad"])))
-        u = ctrl.control(state["t"], x, float(o["depth_command_m"]))
+        x = np.array((float(o["w_mps"]), float(o["q_rad_s"]), float(o["depth_change_m"]), float(o["pitch_rad"])))
+        u = ctrl.control(state["t"], x, float(o["depth_change_command_m"]))  # the design's datum: the start
         state["t"] += dt
         return np.array([u])
 

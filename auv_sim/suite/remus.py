@@ -24,6 +24,11 @@ current              60 s     depth_step in a constant current: horizontal, 0-0.
 
 An episode ends early, with discount 0, where the plant diverges, the vehicle broaches (reaches
 the surface) or pitches beyond 60 deg.
+
+The action is one finite stern-plane angle (rad) of shape (1,): another shape, a non-number or a
+NaN/inf is refused (ValueError); an angle beyond the fin limit is clipped to it and counted in
+``physics.actions_clipped`` (since the episode's start). Depths follow docs/metrics.md: ``depth_m``
+is NED depth, ``depth_change_m`` depth - start depth, errors are depth - command (> 0: too deep).
 """
 
 from __future__ import annotations
@@ -31,6 +36,7 @@ from __future__ import annotations
 import collections
 import math
 
+import mujoco as mj
 import numpy as np
 from dm_control import mujoco
 from dm_control.mujoco import wrapper
@@ -57,17 +63,39 @@ SUITE = containers.TaggedTasks()
 class Physics(mujoco.Physics):
     """A RemusPlant as a dm_control Physics (one MjData shared by both). ``step`` is the plant's native
     step with the held stern-plane command; ``reset`` keeps the plant's inputs (fin settings, heading
-    hold, current, sinusoid). ``history`` holds every raw plant row since the last reset."""
+    hold, current, sinusoid). ``history`` holds every raw plant row since the last reset;
+    ``actions_clipped`` counts the actions beyond the fin limit since then (clipped to it)."""
 
     @classmethod
-    def from_plant(cls, plant, initial: dict, start_depth_m: float) -> "Physics":
+    def from_plant(cls, plant, initial: dict, start_depth_m: float, new_plant=None) -> "Physics":
+        """The Physics of ``plant``; ``new_plant`` (a callable giving a fresh plant of the same
+        build) is what :meth:`copy` needs."""
         physics = cls.__new__(cls)
         physics.plant, physics.initial, physics.start_depth_m = plant, dict(initial), start_depth_m
+        physics.new_plant = new_plant
         physics.failure = ""
+        physics.actions_clipped = 0
         physics._fin_cmd = 0.0
         physics._rows = []
         physics.__init__(wrapper.MjData(plant.data))
         return physics
+
+    def copy(self, share_model: bool = False) -> "Physics":
+        """An independent Physics in this one's state: a fresh plant (``new_plant``) given this plant's
+        coefficients and a copy of its whole MjData (state, fin, heading hold, current, sinusoid),
+        with the episode's failure, clip count and history. dm_control's own copy would wrap a
+        bare MjData with no plant to step it. ``share_model`` is accepted but each copy owns its
+        model: the coefficients a task draws per episode live in it."""
+        if self.new_plant is None:
+            raise NotImplementedError("this Physics was built without new_plant; it cannot be copied")
+        plant = self.new_plant()
+        plant.set_coefficients(self.plant.coefficients)
+        mj.mj_copyData(plant.data, plant.model, self.plant.data)
+        plant._last_good[:] = self.plant._last_good
+        other = type(self).from_plant(plant, self.initial, self.start_depth_m, self.new_plant)
+        other.failure, other.actions_clipped, other._fin_cmd = self.failure, self.actions_clipped, self._fin_cmd
+        other._rows = [r.copy() for r in self._rows]
+        return other
 
     def set_control(self, control_value) -> None:
         self._fin_cmd = float(np.asarray(control_value, dtype=float).reshape(-1)[0])
@@ -75,6 +103,7 @@ class Physics(mujoco.Physics):
     def reset(self, keyframe_id=None) -> None:
         self.plant.reset(depth_m=self.start_depth_m, **self.initial)
         self.failure = ""
+        self.actions_clipped = 0
         self._fin_cmd = 0.0
         row = np.empty((1, self.plant.LOG_WIDTH))
         self.plant.log_state(row[0])
@@ -139,10 +168,23 @@ class DepthTask(base.Task):
         return specs.BoundedArray((1,), np.float64, [-lim], [lim], name="stern_plane_rad")
 
     def before_step(self, action, physics: Physics) -> None:
-        action = np.asarray(action, dtype=float).reshape(-1)
-        if action.shape != (1,) or not np.isfinite(action).all():
-            raise ValueError(f"remus: the action is one finite stern-plane angle (rad), got {action!r}")
-        physics.set_control(action)
+        """The action contract (module docstring): refuse a wrong shape or a non-finite angle, clip
+        beyond the fin limit and count it."""
+        a = np.asarray(action)
+        if a.shape != (1,):
+            raise ValueError(f"remus: the action has shape {a.shape}; expected (1,): one stern-plane angle "
+                             f"(rad), e.g. np.array([0.05])")
+        if a.dtype.kind not in "iuf":
+            raise ValueError(f"remus: the action must be a number (stern-plane angle, rad), got {a.tolist()[0]!r} "
+                             f"(dtype {a.dtype})")
+        angle = float(a[0])
+        if not math.isfinite(angle):
+            raise ValueError(f"remus: the action must be one finite stern-plane angle (rad), got {angle!r}")
+        lim = self.fin_limit_rad
+        if abs(angle) > lim:
+            physics.actions_clipped += 1
+            angle = math.copysign(lim, angle)
+        physics.set_control(angle)
 
     def get_observation(self, physics: Physics) -> collections.OrderedDict:
         row = physics.raw_row()
@@ -151,9 +193,11 @@ class DepthTask(base.Task):
         depth = z - physics.start_depth_m
         cmd = float(self.command(float(row[0])))
         obs = collections.OrderedDict()
-        obs["depth_error_m"] = np.array(cmd - depth)
-        obs["depth_m"] = np.array(depth)
-        obs["depth_command_m"] = np.array(cmd)
+        obs["depth_error_m"] = np.array(depth - cmd)
+        obs["depth_m"] = np.array(z)
+        obs["depth_change_m"] = np.array(depth)
+        obs["depth_command_m"] = np.array(cmd + physics.start_depth_m)
+        obs["depth_change_command_m"] = np.array(cmd)
         obs["pitch_rad"] = np.array(theta)
         obs["w_mps"] = np.array(w)
         obs["q_rad_s"] = np.array(q)
@@ -210,7 +254,8 @@ class CurrentDepthStep(DepthTask):
 def make(task_cls, scenario: Scenario, time_limit_s: float, random=None, environment_kwargs=None):
     """A control.Environment of a task on a fresh plant built from ``scenario``."""
     plant, initial = build_plant(scenario)
-    physics = Physics.from_plant(plant, initial, float(scenario.plant["start_depth_m"]))
+    physics = Physics.from_plant(plant, initial, float(scenario.plant["start_depth_m"]),
+                                 lambda: build_plant(scenario)[0])
     kwargs = {"time_limit": time_limit_s, "control_timestep": CONTROL_TIMESTEP_S, **(environment_kwargs or {})}
     return control.Environment(physics, task_cls(scenario, random=random), **kwargs)
 
