@@ -217,6 +217,7 @@ def _cmd_openloop(args) -> int:
         if not any(t_s == 0 for t_s, _ in schedule):  # hold the trim fin until the schedule says otherwise
             schedule = [(0.0, initial["fin_rad"])] + schedule
     rc, note = 0, ""
+    logs.detail(f"auv-sim: openloop on {cs.name}: {args.duration:g} s into {out}")
     with RemusPlant(cs, timestep_s=args.timestep, fin=fin) as plant:
         try:
             hist = run_openloop(plant, schedule, args.duration, **initial)
