@@ -198,6 +198,7 @@ def levenberg_marquardt(residuals, theta: torch.Tensor, iterations: int, progres
 def train(cfg: TrainingConfig = TrainingConfig(), out: Path | None = None, show_progress: bool = True):
     """Train, save the weights to ``out`` (default: the shipped file for the design model) and
     return (path, meta)."""
+    from auv_sim.common.logs import show_progress as on_a_terminal
     from tqdm import tqdm
 
     torch.manual_seed(cfg.seed)
@@ -213,7 +214,7 @@ def train(cfg: TrainingConfig = TrainingConfig(), out: Path | None = None, show_
     theta0 = torch.cat([p.detach().reshape(-1) for p in params])
     residuals = make_residual_fn(cfg, ctrl, data, n, shapes)
     t0 = time.perf_counter()
-    bar = tqdm(total=cfg.iterations, desc="NN-MRAC LM training", disable=not show_progress)
+    bar = tqdm(total=cfg.iterations, desc="NN-MRAC LM training", disable=not (show_progress and on_a_terminal()))
     theta, history = levenberg_marquardt(residuals, theta0, cfg.iterations, bar)
     bar.close()
     seconds = time.perf_counter() - t0
