@@ -253,3 +253,24 @@ def test_report_header_names_the_grid_and_lists_the_worst_of_each_controller(tmp
     assert "4 episodes x 2 grid points (scenario = pid-step, lqr-step) = 8 runs" in text and "8 stored (all)" in text
     worst = text.split("## Worst episodes")[1].split("![]")[0]
     assert "| pid [pid-step] | 3 |" in worst and "| lqr [lqr-step] | 3 |" in worst  # settle 13 s: each one's worst
+
+
+@pytest.mark.parametrize("table, line, match", [
+    ("vary", '"disturbance.sine_where" = { choice = ["fin", 1] }', r"choice mixes numbers and text"),
+    ("grid", '"plant.heading_hold" = [true, 1]', r"\[grid\] plant.heading_hold mixes numbers and true/false"),
+    ("vary", '"plant.fin_time_constant_s" = { normal = [0.1, 1e308] }', r"reaches beyond what a float can hold"),
+])
+def test_values_a_column_cannot_hold_are_refused(tmp_path, table, line, match):
+    text = SPEC + line + "\n" if table == "grid" else SPEC.replace("[grid]", line + "\n[grid]")
+    with pytest.raises(C.CampaignError, match=match):
+        C.load_campaign(write_spec(tmp_path, text))
+
+
+def test_a_store_without_recorded_inputs_reports_but_does_not_replay(tmp_path, capsys):
+    _, out = fake_store(tmp_path)
+    meta = json.loads((out / "campaign.json").read_text())
+    del meta["inputs"]
+    (out / "campaign.json").write_text(json.dumps(meta))
+    assert main(["campaign", "replay", str(out), "0"]) == 2
+    assert "the inputs, unrecorded by auv-sim" in one_line(capsys.readouterr().err)
+    assert main(["campaign", "report", str(out)]) == 0

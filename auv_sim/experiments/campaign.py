@@ -141,7 +141,24 @@ class Campaign:
             changes["scenario"]["duration_s"] = self.duration_s
         for key, v in values.items():
             changes = merged(changes, _nested(key, v))
-        return load(base).with_changes(**changes)
+        return _base(base).with_changes(**changes)
+
+
+def _base(name: str):
+    """The base scenario, parsed once while its file is unchanged (each episode builds on it)."""
+    from .scenario import SCENARIO_DIR
+
+    p = Path(name) if name.endswith(".toml") else SCENARIO_DIR / f"{name}.toml"
+    try:
+        st = p.stat()
+        return _base_cached(name, st.st_mtime_ns, st.st_size)
+    except OSError:
+        return load(name)  # names the problem
+
+
+@functools.lru_cache(maxsize=64)
+def _base_cached(name: str, mtime_ns: int, size: int):
+    return load(name)
 
 
 def _digest(obj) -> str:
@@ -264,6 +281,7 @@ def parse(doc: dict, path: Path | None = None, text: str = "") -> Campaign:
         if len(set(seen)) != len(seen):
             dup = next(v for v, s in zip(values, seen) if seen.count(s) > 1)
             raise CampaignError(f"{where}: [grid] {key} lists {dup!r} more than once")
+        _check_one_kind(f"{where}: [grid] {key}", values)
         points *= len(values)
     if points > MAX_GRID_POINTS:
         raise CampaignError(f"{where}: [grid] has {points:,} grid points, more than the {MAX_GRID_POINTS:,} allowed")
@@ -295,9 +313,10 @@ def _check_distribution(where: str, key: str, dist) -> None:
             raise CampaignError(f"{where}: [vary] {key}: uniform {v!r} is wider than a float can hold")
     elif "normal" in dist:
         v = dist["normal"]
-        if not (isinstance(v, list) and len(v) == 2 and all(map(number, v)) and v[1] > 0
-                and math.isfinite(v[0] + UNBOUNDED_SD * v[1]) and math.isfinite(v[0] - UNBOUNDED_SD * v[1])):
+        if not (isinstance(v, list) and len(v) == 2 and all(map(number, v)) and v[1] > 0):
             raise CampaignError(f"{where}: [vary] {key}: normal must be [mean, sd] with sd > 0, got {v!r}")
+        if not (math.isfinite(v[0] + UNBOUNDED_SD * v[1]) and math.isfinite(v[0] - UNBOUNDED_SD * v[1])):
+            raise CampaignError(f"{where}: [vary] {key}: normal {v!r} reaches beyond what a float can hold")
         b = dist.get("bounds", [-math.inf, math.inf])
         if not (isinstance(b, list) and len(b) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool)
                                                             and not math.isnan(x) for x in b) and b[0] < b[1]):
@@ -311,6 +330,18 @@ def _check_distribution(where: str, key: str, dist) -> None:
         v = dist["choice"]
         if not isinstance(v, list) or not v:
             raise CampaignError(f"{where}: [vary] {key}: choice must be a non-empty list, got {v!r}")
+        _check_one_kind(f"{where}: [vary] {key}: choice", v)
+
+
+def _check_one_kind(what: str, values: list) -> None:
+    """A stored column holds one kind: all booleans, all numbers, or all text (tables and lists are
+    stored as JSON text)."""
+    def kind(v):
+        return "true/false" if isinstance(v, bool) else "numbers" if isinstance(v, (int, float)) else "text"
+
+    kinds = {kind(v) for v in values}
+    if len(kinds) > 1:
+        raise CampaignError(f"{what} mixes {' and '.join(sorted(kinds))} in {values!r}; use one kind")
 
 
 def _extremes(dist: dict) -> list[tuple[str, Any]]:

@@ -87,8 +87,9 @@ def write_report(folder: Path) -> Path:
     for key, _ in FIGURES:
         if key in cols:
             cols[key] = np.array([np.nan if v is None else v for v in cols[key]], dtype=float)
-    label = np.array([f"{c}" + (f" [{g}]" if "grid.scenario" in cols else "") for c, g in
-                      zip(cols["controller"], cols.get("grid.scenario", [""] * len(cols["controller"])))])
+    grid_cols = [f"grid.{k}" for k in campaign.grid]  # a label per controller and grid point
+    label = np.array([f"{c}" + (" [" + ", ".join(str(cols[g][k]) for g in grid_cols) + "]" if grid_cols else "")
+                      for k, c in enumerate(cols["controller"])])
     head = "| | episodes | failed | not settled | " + " | ".join(f"{t} p5 / p50 / p95" for _, t in FIGURES) + " |"
     rule = "|---|---:|---:|---:|" + "---:|" * len(FIGURES)
     lines = _header(campaign, table, store) + ["", "## Per controller", "", head, rule]

@@ -84,7 +84,11 @@ class Store:
         meta = self._meta()
         doc, _ = read_named(spec, self.folder, "campaign spec", CampaignError)
         c = parse(doc, spec, spec.read_text(encoding="utf-8"))
-        stored = meta.get("inputs") if isinstance(meta.get("inputs"), dict) else {}
+        stored = meta.get("inputs")
+        if not isinstance(stored, dict):  # a store of auv-sim 0.3.0: its rows cannot be tied to inputs
+            self.changed = [f"the inputs, unrecorded by auv-sim {meta.get('version', '?')}"]
+            self._campaign = c
+            return c
         if stored.get("spec") != c.spec_digest:
             raise CampaignError(f"{spec}: edited after the campaign ran (digest {c.spec_digest}, campaign.json's "
                                 f"{stored.get('spec')}); restore it, or run the edited spec into another folder")
