@@ -24,6 +24,12 @@ def available_controllers() -> list[str]:
 
 def make_controller(name: str, model: LinearModel, settings: Mapping[str, Any] | None = None) -> Controller:
     """Design controller ``name`` on ``model`` with ``settings`` (see each module's Settings)."""
+    from auv_sim.common import arguments as arg
+
+    arg.of_type("make_controller", "name", name, str, f"a controller name ({', '.join(available_controllers())})")
+    arg.of_type("make_controller", "model", model, LinearModel, "a LinearModel (auv_sim.linear_model(name))")
+    if settings is not None:
+        arg.of_type("make_controller", "settings", settings, Mapping, "a mapping of settings or None")
     reg = _registry()
     if name not in reg:
         raise SettingsError(f"unknown controller {name!r}; known: {', '.join(sorted(reg))}")

@@ -203,3 +203,85 @@ def test_design_states_a_target_it_cannot_reach(capsys):
 
     assert main(["design", "--overshoot", "99"]) == 0
     assert "note: --overshoot 99 is out of the design's reach: got 20" in capsys.readouterr().out
+
+
+# -- scenario values that crashed a run, or were absurd and accepted --------------------------------
+@pytest.mark.parametrize("changes, message", [
+    ({"plant": {"scale": {"hydrodynamic": 0}}}, r"\[plant\] heading_hold cannot be designed"),  # was LinAlgError
+    ({"plant": {"overrides": {"y_g": 0.01}}}, r"\[plant\] .*fields 'y_g', 'z_g' = 0.01, 0.0196 m put the CG off"),
+    ({"command": {"size_m": 1e6}}, r"\[command\] size_m commands 1.00002e\+06 m .*rated 100 m"),
+    ({"command": {"size_m": 85.5}}, r"\[command\] size_m commands 100.5 m"),  # 15 m start + 85.5 m
+    ({"command": {"kind": "sequence", "steps": [[1.0, 2.0], [2.0, 90.0]]}}, r"\[command\] steps\[1\] commands 105 m"),
+    ({"plant": {"start_depth_m": 1e6}}, r"\[plant\] start_depth_m must be <= 100"),
+    ({"disturbance": {"noise_depth_m": 1e6}}, r"\[disturbance\] noise_depth_m .*max_depth_error_m = 10"),
+    ({"disturbance": {"noise_pitch_deg": 61.0}}, r"\[disturbance\] noise_pitch_deg .*max_pitch_deg = 60"),
+])
+def test_scenario_values_are_refused_naming_table_and_key(changes, message):
+    from auv_sim.experiments.scenario import ScenarioError
+
+    with pytest.raises(ScenarioError, match=message) as e:
+        load("pid-step").with_changes(**changes)
+    assert "pid-step.toml" in str(e.value) and "\n" not in str(e.value)
+
+
+def test_the_rated_depth_rule_leaves_room_to_the_rating():
+    sc = load("pid-step").with_changes(command={"size_m": 85.0})  # exactly 100 m: allowed
+    assert sc.command.size_m == 85.0
+
+
+def test_a_fin_limit_no_design_can_meet_names_the_plant_key():
+    """Was InfeasibleSpecification out of run_scenario; now a ScenarioError naming [plant] fin_limit_deg."""
+    from auv_sim.experiments.scenario import ScenarioError
+
+    sc = load("pid-step").with_changes(plant={"fin_limit_deg": 1e-6})
+    with pytest.raises(ScenarioError, match=r"pid-step.toml: \[plant\] fin_limit_deg = 1e-06: no reference model"):
+        run_scenario(sc)
+
+
+# -- the Python API: wrong types and values named where they are made -------------------------------
+def api_cases():
+    import auv_sim as A
+
+    model = A.linear_model("prestero-appb")
+    command = load("pid-step").command
+    pid = A.make_controller("pid", model)
+    return [
+        (lambda: A.run_scenario("pid-step"), TypeError, "run_scenario: sc must be a Scenario"),
+        (lambda: A.RemusPlant(3), TypeError, "RemusPlant: coefficients must be"),
+        (lambda: A.RemusPlant(timestep_s="a"), TypeError, "RemusPlant: timestep_s must be a number"),
+        (lambda: A.RemusPlant(timestep_s=0), A.InputError, "RemusPlant: timestep_s must be a positive"),
+        (lambda: A.RemusPlant(fin=3), TypeError, "RemusPlant: fin must be a FinConfig"),
+        (lambda: A.RemusPlant(current_ned_mps=3), TypeError, "RemusPlant: current_ned_mps must be 3 numbers"),
+        (lambda: A.load_scenario(None), TypeError, "load_scenario: name_or_path must be"),
+        (lambda: A.load_coefficients(None), TypeError, "load_coefficients: name_or_path must be"),
+        (lambda: A.linear_model(None), TypeError, "spec must be a coefficient set name"),
+        (lambda: A.level_trim("prestero-appb"), TypeError, "level_trim: cs must be a CoefficientSet"),
+        (lambda: A.LinearPlant(None), TypeError, "LinearPlant: model must be a LinearModel"),
+        (lambda: A.make_controller("pid", None), TypeError, "make_controller: model must be a LinearModel"),
+        (lambda: A.make_controller("pid", model, {"rate_hz": 0}), A.InputError, "rate_hz"),
+        (lambda: A.run_closed_loop(A.RemusPlant(), "pid", command, 10), TypeError,
+         "run_closed_loop: controller must be"),
+        (lambda: A.run_closed_loop(A.RemusPlant(), pid, "step", 10), TypeError, "run_closed_loop: command must be"),
+        (lambda: A.run_closed_loop(A.RemusPlant(), pid, command, 0), A.InputError, "duration_s must be positive"),
+        (lambda: A.run_closed_loop(A.RemusPlant(), A.make_controller("pid", model, {"rate_hz": 1e9}), command, 1),
+         A.InputError, "period of 1e-09 s .* is not a whole number of physics steps"),
+        (lambda: A.run_closed_loop(A.RemusPlant(timestep_s=0.003), pid, command, 1), A.InputError,
+         "period of 0.02 s .*0.003 s"),
+        (lambda: A.run_openloop(A.RemusPlant(), "x", 10), TypeError, "run_openloop: command must be"),
+        (lambda: A.run_openloop(A.RemusPlant(), [(0, "a")], 10), TypeError, r"command\[0\] angle must be a number"),
+        (lambda: A.run_openloop("plant", [(0, 0.0)], 10), TypeError, "run_openloop: plant must be"),
+        (lambda: A.RemusPlant().step("a"), TypeError, "RemusPlant.step: fin_cmd_rad must be a number"),
+        (lambda: A.RemusPlant().step(0.0, 0), A.InputError, "n_steps must be an integer >= 1"),
+        (lambda: A.RemusPlant().step(0.0, 1.5), TypeError, "n_steps must be an integer"),
+        (lambda: A.RemusPlant().reset(depth_m=float("nan")), A.InputError, "RemusPlant.reset: depth_m must be"),
+    ]
+
+
+def test_public_api_functions_name_the_bad_argument():
+    """Before: AttributeError, ZeroDivisionError or IndexError deep inside (or nothing, for NaN)."""
+    import re
+
+    for call, kind, message in api_cases():
+        with pytest.raises(kind) as e:
+            call()
+        assert re.search(message, str(e.value)), (message, str(e.value))

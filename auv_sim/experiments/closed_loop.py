@@ -12,6 +12,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..common import arguments as arg
+from ..common.errors import InputError
 from ..common.interrupts import deferred_signals, raise_if_interrupted
 from ..vehicle.linear import zoh, zoh_response
 from ..vehicle.openloop import step_count
@@ -87,12 +89,33 @@ class RunResult:
 
 
 def control_substeps(period_s: float, dt: float) -> int:
-    """Physics steps per control period; a ValueError if the period is not a whole number of them."""
+    """Physics steps per control period; an InputError (a ValueError) if the period is not a whole
+    number of them."""
     ratio = period_s / dt
-    n_sub = int(round(ratio))
+    n_sub = int(round(ratio)) if math.isfinite(ratio) else 0
     if n_sub < 1 or abs(ratio - n_sub) > 1e-6:
-        raise ValueError(f"control period {period_s} s is not a whole number of physics steps of {dt} s")
+        raise InputError(f"the controller's period of {period_s:g} s ({1 / period_s:g} Hz) is not a whole number "
+                         f"of physics steps of {dt:g} s")
     return n_sub
+
+
+def check_loop_arguments(plant, controller, command, disturbances, envelope, start_depth_m, initial) -> None:
+    """The closed loop's arguments by type (a TypeError naming the one that is wrong), before any
+    work: a plant (RemusPlant or LinearPlant), a controller, a DepthCommand, Disturbances, an
+    Envelope, a start depth and a mapping of initial state."""
+    where = "run_closed_loop"
+    for name, value, attrs, what in (("plant", plant, ("stepper", "timestep_s", "reset", "LOG_WIDTH"),
+                                      "a RemusPlant or LinearPlant"),
+                                     ("controller", controller, ("control", "period_s", "reset"),
+                                      "a controller (auv_sim.make_controller)")):
+        if not all(hasattr(value, a) for a in attrs):
+            raise TypeError(f"{where}: {name} must be {what}, got {arg.shown(value)}")
+    arg.of_type(where, "command", command, DepthCommand, "a DepthCommand (a scenario's .command)")
+    arg.of_type(where, "disturbances", disturbances, Disturbances, "a Disturbances")
+    arg.of_type(where, "envelope", envelope, Envelope, "an Envelope")
+    arg.number(where, "start_depth_m", start_depth_m, lo=0.0)
+    if initial is not None:
+        arg.of_type(where, "initial", initial, dict, "a dict of RemusPlant.reset keywords or None")
 
 
 def control_steps(n: int, n_sub: int) -> int:
@@ -123,6 +146,7 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
 
     One plant call per control period (the plant logs every physics step into a preallocated
     array); the named signals are derived from that log once, at the end."""
+    check_loop_arguments(plant, controller, command, disturbances, envelope, start_depth_m, initial)
     dt = plant.timestep_s
     n_sub = control_substeps(controller.period_s, dt)
     n = step_count(duration_s, dt)

@@ -72,13 +72,19 @@ def build_controller(sc: Scenario, model: linear.LinearModel):
     from auv_sim.controllers import make_controller
     from auv_sim.controllers.reference_model import reference_settings
 
+    from auv_sim.controllers.reference_model import InfeasibleSpecification
+
     settings = dict(sc.controller["settings"])
-    if sc.plant["fin_limit_deg"] and "fin_limit_deg" not in settings:
+    from_plant = bool(sc.plant["fin_limit_deg"]) and "fin_limit_deg" not in settings
+    if from_plant:
         settings["fin_limit_deg"] = sc.plant["fin_limit_deg"]
     try:
         ctrl = make_controller(sc.controller["name"], model, settings)
         reference = reference_settings(ctrl.name, settings.get("reference")).build(model, ctrl.fin_limit_rad,
                                                                                    ctrl.name)
+    except InfeasibleSpecification as e:
+        where = f"[plant] fin_limit_deg = {sc.plant['fin_limit_deg']:g}" if from_plant else "[controller]"
+        raise ScenarioError(f"{sc.where}: {where}: {e}") from None
     except InputError as e:
         raise ScenarioError(f"{sc.where}: [controller] {e}") from None
     if sc.controller["prefilter"] == "reference":  # every controller the same filter: the design's default
@@ -100,6 +106,9 @@ def run_scenario(sc: Scenario, *, record_path: Path | None = None, progress: boo
     ``status`` and ``error``; an interrupt (SIGINT/SIGTERM, taken between two steps) raises
     :class:`RunInterrupted` with the partial ``Experiment`` attached as ``.experiment``. The
     recording, if asked for, is written in every case."""
+    from ..common.arguments import of_type
+
+    of_type("run_scenario", "sc", sc, Scenario, "a Scenario (auv_sim.load_scenario(name))")
     p = _prepare(sc)
     model, ctrl, reference, plant, initial, env = p.model, p.controller, p.reference, p.plant, p.initial, p.envelope
     bar = None
@@ -132,6 +141,12 @@ def run_scenarios(scenarios: list[Scenario], *, batch: bool = True,
     is in (tested bit for bit), and agrees with :func:`run_scenario` to rounding; the rest run one
     at a time through :func:`run_scenario`. ``with_margins=False`` skips the adapted-loop margins
     (a few ms per change of gains; campaigns skip them)."""
+    from ..common.arguments import of_type, shown
+
+    of_type("run_scenarios", "scenarios", scenarios, (list, tuple), "a list of Scenarios")
+    for i, sc in enumerate(scenarios):
+        if not isinstance(sc, Scenario):
+            raise TypeError(f"run_scenarios: scenarios[{i}] must be a Scenario, got {shown(sc)}")
     paths = record_paths or [None] * len(scenarios)
     out: list[Experiment | None] = [None] * len(scenarios)
     groups: dict[tuple, list[int]] = {}

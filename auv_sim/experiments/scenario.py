@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
 
+from ..common.arguments import of_type
 from ..common.errors import InputError
 from ..common.tomldata import is_plain_name, read_named
 from ..vehicle.coefficients import FIN_LIMIT_RANGE_DEG, CoefficientError, resolve
@@ -40,6 +41,11 @@ SCHEMA: dict[str, dict[str, Any]] = {
 # so this bounds one run's memory to about 200 MB (2.8 h at the default 10 ms).
 MAX_STEPS = 1_000_000
 MAX_TIMESTEP_S = 0.1
+# The REMUS 100 is rated to 100 m (the "100" of its name; e.g. CMOP's description of the vehicle,
+# "designed for operation in coastal environments up to 100 meters in depth",
+# http://www.stccmop.org/news/2008/auv-acquisition). No start depth or commanded depth (start depth
+# plus the relative command) may go beyond it.
+RATED_DEPTH_M = 100.0
 
 
 class Replace(dict):
@@ -90,6 +96,7 @@ def available_scenarios() -> list[str]:
 
 def load(name_or_path: str | Path) -> Scenario:
     """Load and validate a scenario by name (see :func:`available_scenarios`) or by path."""
+    of_type("load_scenario", "name_or_path", name_or_path, (str, Path), "a scenario name or a .toml path")
     doc, p = read_named(name_or_path, SCENARIO_DIR, "scenario", ScenarioError)
     return parse(doc, p)
 
@@ -186,17 +193,19 @@ def parse(doc: Mapping[str, Any], path: Path | None = None) -> Scenario:
     c.table("plant", "overrides", pl["overrides"], "number")
     c.number("plant", "fin_time_constant_s", pl["fin_time_constant_s"], lo=0)
     c.boolean("plant", "heading_hold", pl["heading_hold"])
-    c.number("plant", "start_depth_m", pl["start_depth_m"], lo=0)
+    c.number("plant", "start_depth_m", pl["start_depth_m"], lo=0, hi=RATED_DEPTH_M)
     if pl["fin_rate_limit_deg_s"] is not None:
         c.positive("plant", "fin_rate_limit_deg_s", pl["fin_rate_limit_deg_s"])
     if pl["fin_limit_deg"] is not None:
         lo, hi = FIN_LIMIT_RANGE_DEG
         c.number("plant", "fin_limit_deg", pl["fin_limit_deg"], lo=lo, lo_open=True, hi=hi)
     try:
-        plant_coefficients(pl)
+        cs = plant_coefficients(pl)
         from_coefficients(design_coefficients(pl))  # refuses a model the stern plane cannot control
     except CoefficientError as e:
         raise ScenarioError(f"{where}: [plant] {e}") from None
+    if pl["kind"] == "nonlinear" and pl["heading_hold"]:
+        _check_heading_hold(c, cs)
 
     c.string("controller", "name", ctrl["name"])
     c.table("controller", "settings", ctrl["settings"])
@@ -218,6 +227,12 @@ def parse(doc: Mapping[str, Any], path: Path | None = None) -> Scenario:
         key = f"steps[{i}]" if cmd["kind"] == "sequence" else "time_s"
         if not 0 <= ts < duration:
             c.fail("command", key, f"must start within the run, 0 <= t < duration_s = {duration:g} s", ts)
+    depths = [(f"steps[{i}]", s[1]) for i, s in enumerate(steps)] if cmd["kind"] == "sequence" else [("size_m", size)]
+    for key, d in depths:
+        if pl["start_depth_m"] + d > RATED_DEPTH_M:
+            c.fail("command", key, f"commands {pl['start_depth_m'] + d:g} m of depth ([plant] start_depth_m = "
+                   f"{pl['start_depth_m']:g} m plus the relative command), beyond the REMUS 100's rated "
+                   f"{RATED_DEPTH_M:g} m", d)
 
     c.number("disturbance", "sine_amplitude_deg", dist["sine_amplitude_deg"])
     c.number("disturbance", "sine_frequency_rad_s", dist["sine_frequency_rad_s"])
@@ -230,12 +245,35 @@ def parse(doc: Mapping[str, Any], path: Path | None = None) -> Scenario:
 
     c.positive("envelope", "max_depth_error_m", env["max_depth_error_m"])
     c.positive("envelope", "max_pitch_deg", env["max_pitch_deg"], hi=90.0)
+    # Noise of one sigma beyond the envelope would measure the vehicle outside it most of the time.
+    for key, limit_key in (("noise_depth_m", "max_depth_error_m"), ("noise_pitch_deg", "max_pitch_deg")):
+        if dist[key] > env[limit_key]:
+            c.fail("disturbance", key, f"(1 sigma) must not exceed the envelope's [envelope] {limit_key} = "
+                   f"{env[limit_key]:g}", dist[key])
 
     command = DepthCommand(cmd["kind"], size, t_step, rate, steps)
     dist_kw = {k: dist[k] for k in dist if k != "current_ned_mps"}
     disturbances = Disturbances(**dist_kw, current_ned_mps=current, seed=sc["seed"])
     return Scenario(sc["name"], sc["description"], duration, dt, sc["seed"], pl, dict(ctrl), command,
                     disturbances, dict(env), path, {k: dict(v) for k, v in t.items()})
+
+
+def _check_heading_hold(c: _Checker, cs) -> None:
+    """Refuse a plant whose heading hold cannot be designed (no yaw damping or rudder authority left,
+    e.g. ``scale.hydrodynamic = 0``): the run would fail on it with a LinAlgError."""
+    import numpy as np
+
+    from ..vehicle.heading import design
+
+    try:
+        with np.errstate(all="ignore"):
+            gains = design(cs)
+        ok = all(math.isfinite(v) for v in (gains.k_v, gains.k_r, gains.k_psi, gains.k_i))
+    except (np.linalg.LinAlgError, ValueError, ZeroDivisionError):
+        ok = False
+    if not ok:
+        c.fail("plant", "heading_hold", f"cannot be designed for coefficient set {cs.name!r} (its sway-yaw model "
+               "has no stabilisable rudder loop); set heading_hold = false or change [plant] scale/overrides", True)
 
 
 def plant_coefficients(plant: Mapping[str, Any]):

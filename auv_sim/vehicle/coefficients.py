@@ -17,6 +17,7 @@ from typing import Mapping
 
 import numpy as np
 
+from ..common import arguments as arg
 from ..common.errors import InputError
 from ..common.tomldata import read_named
 
@@ -180,6 +181,22 @@ def rigid_body_mass_matrix(cs: CoefficientSet) -> np.ndarray:
     return out
 
 
+def inertia_about_cg(cs: CoefficientSet) -> np.ndarray:
+    """The principal inertia about the CG (kg m^2, body axes), from I_xx, I_yy, I_zz about the CB by the
+    parallel-axis theorem. A CG off the body axes (two or more of x_g, y_g, z_g non-zero) gives
+    products of inertia, which the MuJoCo plant does not model: refused, naming the fields."""
+    m = cs["m"]
+    rg = np.array([cs["x_g"], cs["y_g"], cs["z_g"]])
+    off = [k for k, v in zip(("x_g", "y_g", "z_g"), rg) if v != 0.0]
+    if len(off) > 1:
+        raise CoefficientError(f"{cs.where}: fields {', '.join(repr(k) for k in off)} = "
+                               f"{', '.join(f'{cs[k]:g}' for k in off)} m put the CG off the body axes, which "
+                               "gives products of inertia the plant does not model; at most one of x_g, y_g, "
+                               "z_g may be non-zero")
+    i_cg = np.diag([cs["I_xx"], cs["I_yy"], cs["I_zz"]]) - m * (rg @ rg * np.eye(3) - np.outer(rg, rg))
+    return np.diag(i_cg).copy()
+
+
 # M_A entries (row, col) -> coefficient name, body axes [u v w p q r]; M_A = -derivative.
 ADDED_MASS_ENTRIES = {
     (0, 0): "X_udot", (1, 1): "Y_vdot", (1, 5): "Y_rdot", (2, 2): "Z_wdot", (2, 4): "Z_qdot",
@@ -226,6 +243,10 @@ def check_physical(cs: CoefficientSet) -> None:
             raise CoefficientError(f"{where}: field {key!r} = {cs[key]:g} must be <= 0: damping opposes "
                                    "motion, a positive value feeds energy in")
     if cs.kind == "nonlinear":
+        i_cg = inertia_about_cg(cs)
+        if not (i_cg > 0).all():
+            raise CoefficientError(f"{where}: the inertia about the CG {i_cg.round(6).tolist()} kg m^2 (I_xx, "
+                                   "I_yy, I_zz about the CB, moved by m and the CG offset) must be positive")
         total = rigid_body_mass_matrix(cs) + added_mass_matrix(cs)
         label = "M_RB + M_A (m, CG, I_xx ... I_zz and the added-mass fields)"
     else:
@@ -255,6 +276,7 @@ def available() -> list[str]:
 def load(name_or_path: str | Path = DEFAULT_SET) -> CoefficientSet:
     """Load and validate a set by name (see :func:`available`) or by path to a TOML file. Sets are
     immutable, so one read of a file serves until the file changes (campaigns load thousands)."""
+    arg.of_type("load_coefficients", "name_or_path", name_or_path, (str, Path), "a set name or a .toml path")
     p = Path(name_or_path)
     if p.suffix != ".toml":
         p = DATA_DIR / f"{name_or_path}.toml"
@@ -321,6 +343,10 @@ def parse(doc: Mapping, path: Path | None = None) -> CoefficientSet:
 
 def resolve(spec: "str | Path | CoefficientSet", scale: Mapping[str, float] | None = None) -> CoefficientSet:
     """A set from a name, a path or a set, with optional ``{group: factor}`` scaling applied."""
+    arg.of_type("coefficients", "spec", spec, (str, Path, CoefficientSet),
+                "a coefficient set name, a .toml path or a CoefficientSet")
+    if scale is not None:
+        arg.of_type("coefficients", "scale", scale, Mapping, "a {group: factor} mapping or None")
     cs = spec if isinstance(spec, CoefficientSet) else load(spec)
     for group, factor in (scale or {}).items():
         cs = cs.scaled(group, factor)

@@ -24,8 +24,12 @@ class LinearPlant:
     LOG_WIDTH = LOG_WIDTH
 
     def __init__(self, model: LinearModel, *, timestep_s: float = 0.01, fin: FinConfig | None = None):
-        if not (timestep_s > 0 and math.isfinite(timestep_s)):
-            raise ValueError(f"timestep_s must be positive, got {timestep_s!r}")
+        from ..common import arguments as arg
+
+        arg.of_type("LinearPlant", "model", model, LinearModel, "a LinearModel (auv_sim.linear_model(name))")
+        timestep_s = arg.number("LinearPlant", "timestep_s", timestep_s, positive=True)
+        if fin is not None:
+            arg.of_type("LinearPlant", "fin", fin, FinConfig, "a FinConfig or None")
         self.model = model
         self.coefficients = model.coefficients
         self._dt = timestep_s

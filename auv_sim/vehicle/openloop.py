@@ -55,7 +55,18 @@ class TimeHistory:
 
 def piecewise_constant(schedule: Sequence[tuple[float, float]]) -> Callable[[float], float]:
     """A command from ``[(t_s, angle_rad), ...]``: each angle holds from its time to the next; 0 before."""
-    pts = sorted((float(t), float(a)) for t, a in schedule)
+    from ..common.arguments import number, shown
+
+    if isinstance(schedule, (str, bytes)) or not hasattr(schedule, "__iter__"):
+        raise TypeError(f"run_openloop: command must be a callable of time or a list of (t_s, angle_rad) pairs, got "
+                        f"{shown(schedule)}")
+    pts = []
+    for i, entry in enumerate(schedule):
+        if isinstance(entry, (str, bytes)) or not hasattr(entry, "__len__") or len(entry) != 2:
+            raise TypeError(f"run_openloop: command[{i}] must be a (t_s, angle_rad) pair, got {shown(entry)}")
+        pts.append((number("run_openloop", f"command[{i}] time", entry[0]),
+                    number("run_openloop", f"command[{i}] angle", entry[1])))
+    pts.sort()
     if any(not (math.isfinite(t) and math.isfinite(a)) for t, a in pts):
         raise ValueError(f"schedule has a non-finite entry: {schedule!r}")
     times = [t for t, _ in pts]
@@ -102,6 +113,10 @@ def run_openloop(plant, command: "Callable[[float], float] | Sequence[tuple[floa
 
     On divergence or an interrupt the exception is re-raised with the rows computed so far attached
     as ``err.partial`` (a TimeHistory)."""
+    if not all(hasattr(plant, a) for a in ("stepper", "timestep_s", "reset", "LOG_WIDTH")):
+        from ..common.arguments import shown
+
+        raise TypeError(f"run_openloop: plant must be a RemusPlant or LinearPlant, got {shown(plant)}")
     if not callable(command):
         command = piecewise_constant(command)
     n = step_count(duration_s, plant.timestep_s)

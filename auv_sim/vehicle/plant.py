@@ -26,10 +26,11 @@ import mujoco
 import numpy as np
 
 from .. import models
+from ..common import arguments as arg
 from ..common.interrupts import deferred_signals
 from . import native, passive
 from .actuator import FinActuator, FinConfig
-from .coefficients import CoefficientSet, resolve
+from .coefficients import CoefficientSet, inertia_about_cg, resolve
 from .heading import HeadingGains, wrap_pi
 from .hydrodynamics import Effects, Hydrodynamics, cross
 
@@ -122,6 +123,13 @@ def build_model(model_path: Path = MODEL_PATH, *, timestep_s: float = 0.01, inte
 _fallback_warned = False
 
 
+def _vector3(func: str, name: str, value) -> tuple[float, float, float]:
+    """Three finite numbers (a TypeError or an InputError naming ``name`` otherwise)."""
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__") or len(value) != 3:
+        raise TypeError(f"{func}: {name} must be 3 numbers, got {arg.shown(value)}")
+    return tuple(arg.number(func, f"{name}[{i}]", v) for i, v in enumerate(value))
+
+
 def _choose_backend(backend: str | None) -> str:
     """None means native where the library builds, else numpy with a warning saying why."""
     global _fallback_warned
@@ -152,8 +160,19 @@ class RemusPlant:
                  current_ned_mps: tuple[float, float, float] = (0.0, 0.0, 0.0),
                  effects: Effects = Effects(), integrator: str = "RK4",
                  model_path: Path = MODEL_PATH, backend: str | None = None):
-        if not (timestep_s > 0 and math.isfinite(timestep_s)):
-            raise ValueError(f"timestep_s must be positive, got {timestep_s!r}")
+        where = "RemusPlant"
+        arg.of_type(where, "coefficients", coefficients, (str, Path, CoefficientSet),
+                    "a coefficient set name, a .toml path or a CoefficientSet")
+        timestep_s = arg.number(where, "timestep_s", timestep_s, positive=True)
+        if fin is not None:
+            arg.of_type(where, "fin", fin, FinConfig, "a FinConfig or None")
+        arg.of_type(where, "effects", effects, Effects, "an Effects")
+        arg.of_type(where, "integrator", integrator, str, "a MuJoCo integrator name (RK4, Euler, implicit, ...)")
+        if not hasattr(mujoco.mjtIntegrator, f"mjINT_{integrator.upper()}"):
+            raise ValueError(f"RemusPlant: integrator {integrator!r} unknown; use RK4, Euler, implicit or implicitfast")
+        current_ned_mps = _vector3(where, "current_ned_mps", current_ned_mps)
+        if backend is not None:
+            arg.of_type(where, "backend", backend, str, f"None or one of {', '.join(BACKENDS)}")
         self.backend = _choose_backend(backend)
         cs = resolve(coefficients)
         self.hydro = Hydrodynamics(cs, effects)
@@ -230,14 +249,9 @@ class RemusPlant:
         """Mass, CG and CG inertia from the coefficient set (inertia given about the CB)."""
         m, b = self.model, self._body
         mass = cs["m"]
-        rg = np.array([cs["x_g"], cs["y_g"], cs["z_g"]])
-        i_cb = np.diag([cs["I_xx"], cs["I_yy"], cs["I_zz"]])
-        i_cg = i_cb - mass * (rg @ rg * np.eye(3) - np.outer(rg, rg))
-        if np.count_nonzero(i_cg - np.diag(np.diag(i_cg))):
-            raise ValueError("CG offset off the body axes gives a non-diagonal inertia; not supported")
         m.body_mass[b] = mass
-        m.body_ipos[b] = rg
-        m.body_inertia[b] = np.diag(i_cg)
+        m.body_ipos[b] = (cs["x_g"], cs["y_g"], cs["z_g"])
+        m.body_inertia[b] = inertia_about_cg(cs)
         m.opt.gravity[:] = (0.0, 0.0, cs["W"] / mass if effects.restoring else 0.0)
 
     def close(self) -> None:
@@ -357,6 +371,10 @@ class RemusPlant:
         """Start heading north at the given state (u defaults to the set's nominal speed)."""
         if self._closed:
             self._refuse_closed("reset")
+        given = {"w_mps": w_mps, "q_rad_s": q_rad_s, "x_m": x_m, "depth_m": depth_m, "theta_rad": theta_rad,
+                 "fin_rad": fin_rad, "phi_rad": phi_rad, **({} if u_mps is None else {"u_mps": u_mps})}
+        for key, v in given.items():
+            arg.number("RemusPlant.reset", key, v)
         u = self.coefficients["U"] if u_mps is None else u_mps
         inputs = self.data.userdata.copy()
         mujoco.mj_resetData(self.model, self.data)
@@ -445,7 +463,7 @@ class RemusPlant:
         d.qfrc_passive[:] += f
 
     def step(self, fin_cmd_rad: float, n_steps: int = 1) -> VehicleState:
-        """Advance ``n_steps`` physics steps with the stern plane commanded to ``fin_cmd_rad``.
+        """Advance ``n_steps`` (>= 1) physics steps with the stern plane commanded to ``fin_cmd_rad``.
 
         Raises :class:`PlantDiverged` on a non-finite state or a MuJoCo reset, :class:`PlantMisuse`
         if another thread is stepping this plant or the passive callback was replaced, and
@@ -459,6 +477,8 @@ class RemusPlant:
         command, fin]. One native call for all the steps (no Python per physics step)."""
         if self._closed:
             self._refuse_closed("step")
+        arg.number("RemusPlant.step", "fin_cmd_rad", fin_cmd_rad)
+        arg.count("RemusPlant.step", "n_steps", n_steps)
         if log is None:
             log = np.empty((n_steps, LOG_WIDTH))
         self.stepper(log)(fin_cmd_rad, 0, n_steps)

@@ -31,6 +31,9 @@ def level_trim(cs: CoefficientSet) -> Trim:
 
     from ..common.cache import memo_json
 
+    from ..common.arguments import of_type
+
+    of_type("level_trim", "cs", cs, CoefficientSet, "a CoefficientSet (auv_sim.load_coefficients(name))")
     key = repr(sorted(cs.values().items()))
     return Trim(*memo_json("trim", key, lambda: list(_solve_trim(cs).__dict__.values()),
                            version=Path(__file__).read_bytes()))
