@@ -82,15 +82,17 @@ def build_controller(sc: Scenario, model: linear.LinearModel):
         ctrl = make_controller(sc.controller["name"], model, settings)
         reference = reference_settings(ctrl.name, settings.get("reference")).build(model, ctrl.fin_limit_rad,
                                                                                    ctrl.name)
+        common = None
+        if sc.controller["prefilter"] == "reference":  # every controller the same filter: the design's default
+            common = reference_settings("prefilter", None).build(model, ctrl.fin_limit_rad, "prefilter")
     except InfeasibleSpecification as e:
-        where = f"[plant] fin_limit_deg = {sc.plant['fin_limit_deg']:g}" if from_plant else "[controller]"
-        raise ScenarioError(f"{sc.where}: {where}: {e}") from None
+        where = f"[plant] fin_limit_deg = {sc.plant['fin_limit_deg']:g}:" if from_plant else "[controller]"
+        raise ScenarioError(f"{sc.where}: {where} {e}") from None
     except InputError as e:
         raise ScenarioError(f"{sc.where}: [controller] {e}") from None
-    if sc.controller["prefilter"] == "reference":  # every controller the same filter: the design's default
+    if common is not None:
         from auv_sim.controllers.prefilter import Prefiltered
 
-        common = reference_settings("prefilter", None).build(model, ctrl.fin_limit_rad, "prefilter")
         ctrl = Prefiltered(ctrl, common.Am, common.Bm)
     try:
         control_substeps(ctrl.period_s, sc.physics_timestep_s)
