@@ -456,7 +456,9 @@ def _main(argv: list[str] | None) -> int:
                 os.environ.setdefault("RUST_LOG", "off")  # the Rerun SDK's log: its errors are reported here
             if getattr(args, "timestep", None) is not None and args.timestep > 0.1:
                 raise InputError(f"openloop: --timestep {args.timestep:g}: must be <= 0.1 s")
-            return args.func(args)
+            rc = args.func(args)
+            sys.stdout.flush()  # here, so that a signal or a closed pipe meets the handlers above and below
+            return rc
     except SystemExit as e:  # argparse: --help, --version and one-line option errors
         return e.code if isinstance(e.code, int) else EXIT_BAD_INPUT
     except (Interrupted, RunInterrupted) as e:
