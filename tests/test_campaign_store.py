@@ -66,7 +66,7 @@ def one_line(err: str) -> str:
 
 @pytest.mark.parametrize("vary, match", [
     ('"plant.fin_time_constant_s" = { uniform = [0.05, 0.2] }\n"envelope.max_pitch_deg" = { uniform = [30, 95] }',
-     r"\[vary\] envelope.max_pitch_deg = 95 \(high end\), base scenario pid-step: .*max_pitch_deg must be <= 90"),
+     r"\[vary\] envelope.max_pitch_deg = 95.0 \(high end\), base scenario pid-step: .*max_pitch_deg must be <= 90"),
     ('"plant.fin_time_constant_s" = { normal = [0.1, 0.05], bounds = [-0.1, 0.2] }',
      r"\[vary\] plant.fin_time_constant_s = -0.1 \(low bound\).*must be >= 0"),
     ('"plant.fin_time_constant_s" = { normal = [0.1, 0.02] }',
@@ -77,6 +77,7 @@ def one_line(err: str) -> str:
     ('"plant.fin_time_constant_s" = { normal = [0.1, 0.01], bounds = [0.2, 0.3] }',
      r"bounds \[0.2, 0.3\] hold .* of normal \[0.1, 0.01\]'s mass, less than 0.001"),
     ('"controller.settings.rate_hz" = { uniform = [10.0, 1e4] }', r"\[vary\] controller.settings.rate_hz = 10000"),
+    ('"scenario.seed" = { uniform = [0, 10] }', r"\[vary\] scenario.seed = 0.0 \(low end\).*must be a non-negative integer"),
 ])
 def test_every_draw_is_validated_and_the_vary_key_named(tmp_path, capsys, vary, match):
     p = write_spec(tmp_path, SPEC.replace('"plant.scale.hydrodynamic" = { uniform = [0.8, 1.2] }', vary))
@@ -274,3 +275,36 @@ def test_a_store_without_recorded_inputs_reports_but_does_not_replay(tmp_path, c
     assert main(["campaign", "replay", str(out), "0"]) == 2
     assert "the inputs, unrecorded by auv-sim" in one_line(capsys.readouterr().err)
     assert main(["campaign", "report", str(out)]) == 0
+
+
+def test_a_duplicate_row_that_disagrees_is_skipped_and_named(tmp_path, capsys):
+    c, out = fake_store(tmp_path)
+    row = fake_rows(c, [(1, 2)])
+    row[0]["settling_time_s"] = 123.0
+    pq.write_table(pa.Table.from_pylist(row), out / "parts" / "part-001-0000002-1-1.parquet")
+    same = fake_rows(c, [(1, 3)])  # a chunk stored twice by concurrent runs: the same row, kept
+    pq.write_table(pa.Table.from_pylist(same), out / "parts" / "part-001-0000003-1-1.parquet")
+    capsys.readouterr()
+    store = S.Store(out)
+    assert store.done() == {(0, e) for e in range(4)} | {(1, 0), (1, 1), (1, 3)}
+    line = one_line(capsys.readouterr().err)
+    assert "grid point 1 episode 2 is stored twice and the rows disagree" in line and "part-001-0000002-1-1" in line
+
+
+def test_a_report_with_nothing_left_is_one_line_naming_the_damaged_part(tmp_path, capsys):
+    c = C.load_campaign(write_spec(tmp_path))
+    out = tmp_path / "out"
+    S.Store(out, c).write_part(fake_rows(c, [(0, 0)]))
+    part = next((out / "parts").glob("*.parquet"))
+    part.write_bytes(b"")
+    assert main(["campaign", "report", str(out)]) == 2
+    line = one_line(capsys.readouterr().err)
+    assert "no results left, skipped:" in line and part.name in line
+
+
+def test_a_resume_restores_a_damaged_spec_toml_and_says_so(tmp_path, capsys):
+    c, out = fake_store(tmp_path)
+    (out / "spec.toml").write_text("[campaign\n")
+    S.Store(out, c)
+    assert f"{out / 'spec.toml'}: damaged or edited since the campaign ran; restored" in one_line(capsys.readouterr().err)
+    assert (out / "spec.toml").read_text() == SPEC

@@ -268,10 +268,16 @@ def parse(doc: dict, path: Path | None = None, text: str = "") -> Campaign:
     grid = doc.get("grid", {})
     if not isinstance(grid, dict):
         raise CampaignError(f"{where}: [grid] must be a table, got {grid!r}")
-    points = 1
     for key, values in grid.items():
         if not isinstance(values, list) or not values:
             raise CampaignError(f"{where}: [grid] {key} must be a non-empty list, got {values!r}")
+    points = math.prod(len(v) for v in grid.values())
+    if points > MAX_GRID_POINTS:
+        raise CampaignError(f"{where}: [grid] has {points:,} grid points, more than the {MAX_GRID_POINTS:,} allowed")
+    if episodes * points > MAX_EPISODES:
+        raise CampaignError(f"{where}: [campaign] episodes = {episodes} x {points:,} grid points = "
+                            f"{episodes * points:,} runs, more than the {MAX_EPISODES:,} allowed")
+    for key, values in grid.items():
         if key in vary:
             raise CampaignError(f"{where}: [grid] {key} is also in [vary]")
         if key == "scenario" and not all(isinstance(v, str) for v in values):
@@ -282,12 +288,6 @@ def parse(doc: dict, path: Path | None = None, text: str = "") -> Campaign:
             dup = next(v for v, s in zip(values, seen) if seen.count(s) > 1)
             raise CampaignError(f"{where}: [grid] {key} lists {dup!r} more than once")
         _check_one_kind(f"{where}: [grid] {key}", values)
-        points *= len(values)
-    if points > MAX_GRID_POINTS:
-        raise CampaignError(f"{where}: [grid] has {points:,} grid points, more than the {MAX_GRID_POINTS:,} allowed")
-    if episodes * points > MAX_EPISODES:
-        raise CampaignError(f"{where}: [campaign] episodes = {episodes} x {points:,} grid points = "
-                            f"{episodes * points:,} runs, more than the {MAX_EPISODES:,} allowed")
     c = Campaign(name, scenario, episodes, seed, float(duration) if duration is not None else None,
                  copy.deepcopy(vary), copy.deepcopy(grid), path, text)
     _check_space(c, where)
@@ -348,10 +348,10 @@ def _extremes(dist: dict) -> list[tuple[str, Any]]:
     """(what, value) pairs that bound a distribution's draws: every value a draw can take lies
     between two of them (or is one of them, for a choice)."""
     if "uniform" in dist:
-        lo, hi = dist["uniform"]
+        lo, hi = map(float, dist["uniform"])  # draws are floats, whatever the ends are written as
         return [("low end", lo), ("high end", hi)]
     if "normal" in dist:
-        (mean, sd), (lo, hi) = dist["normal"], dist.get("bounds", (-math.inf, math.inf))
+        (mean, sd), (lo, hi) = map(float, dist["normal"]), map(float, dist.get("bounds", (-math.inf, math.inf)))
         reach = f"mean - {UNBOUNDED_SD:g} sd (no bounds)", f"mean + {UNBOUNDED_SD:g} sd (no bounds)"
         return [("low bound", lo) if math.isfinite(lo) else (reach[0], mean - UNBOUNDED_SD * sd),
                 ("high bound", hi) if math.isfinite(hi) else (reach[1], mean + UNBOUNDED_SD * sd)]
@@ -363,7 +363,7 @@ def _centre(dist: dict):
         return sum(dist["uniform"]) / 2
     if "normal" in dist:
         lo, hi = dist.get("bounds", (-math.inf, math.inf))
-        return min(max(dist["normal"][0], lo), hi)
+        return float(min(max(dist["normal"][0], lo), hi))
     return dist["choice"][0]
 
 

@@ -12,7 +12,7 @@ import numpy as np
 
 from ..common.atomic import atomic_path, write_text
 from .campaign import CampaignError
-from .campaign_store import Store
+from .campaign_store import Store, warn
 
 FAILED = ("diverged", "left-envelope", "broached")
 FIGURES = (("settling_time_s", "settle (s)"), ("overshoot_pct", "overshoot (%)"),
@@ -77,12 +77,14 @@ def _worst(cols: dict, label: np.ndarray, per_label: int = 3) -> list[int]:
 def write_report(folder: Path) -> Path:
     """Write ``report.md`` and ``ecdf-settling.png`` in the campaign folder; return the report's path.
     Rows that do not fit the spec and damaged parts are skipped and named (stderr and the report)."""
-    store = Store(folder)
+    store = Store(folder, echo=False)
     campaign = store.campaign()
     table = store.table()
     if table is None:
-        raise CampaignError(f"{folder}: no results yet (run the campaign first)"
-                            + (f"; {len(store.problems)} part(s) or row(s) skipped" if store.problems else ""))
+        raise CampaignError(f"{folder}: no results" + (f" left, skipped: {'; '.join(store.problems)}" if store.problems
+                                                       else " yet (run the campaign first)"))
+    for problem in store.problems:
+        warn(problem)
     cols = {name: np.array(table.column(name).to_pylist(), dtype=object) for name in table.column_names}
     for key, _ in FIGURES:
         if key in cols:

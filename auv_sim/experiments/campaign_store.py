@@ -34,8 +34,9 @@ class Store:
     """A campaign's folder: the spec and its digest, and the results as Parquet parts written
     atomically as chunks finish (a rerun skips every episode already in a part)."""
 
-    def __init__(self, folder: Path, campaign: Campaign | None = None):
+    def __init__(self, folder: Path, campaign: Campaign | None = None, *, echo: bool = True):
         self.folder = Path(folder)
+        self.echo = echo  # print each problem on stderr as found (False: the caller says them)
         self.parts = self.folder / "parts"
         self.problems: list[str] = []  # damaged parts and skipped rows, one line each, as found
         self.changed: list[str] = []   # inputs changed since the rows were run (set by campaign())
@@ -57,6 +58,8 @@ class Store:
                                 f"one {campaign.digest}); use another folder")
         # a folder with no rows yet (a refused or interrupted first run) is bound to this spec
         if old is None or old["digest"] != campaign.digest or _text(spec_path) != campaign.text:
+            if old is not None and old["digest"] == campaign.digest:
+                warn(f"{spec_path}: damaged or edited since the campaign ran; restored from {campaign.path}")
             write_text(spec_path, campaign.text)
             write_text(meta_path, json.dumps({"name": campaign.name, "digest": campaign.digest, "version": VERSION,
                                               "spec": str(campaign.path), "inputs": campaign.inputs}, indent=2))
@@ -117,22 +120,36 @@ class Store:
         import pyarrow as pa
 
         campaign = self._campaign if self._campaign is not None else self.campaign()
-        tables = []
+        tables, names = [], []
         for f in self._part_files():
             t = self._read_part(f, campaign)
             if t is not None and t.num_rows:
-                tables.append(t)
+                tables.append(t.append_column(_PART, pa.array([len(names)] * t.num_rows, type=pa.int32())))
+                names.append(f.name)
         if not tables:
             return None
         table = pa.concat_tables(tables, promote_options="permissive")
-        table = table.sort_by([("grid", "ascending"), ("episode", "ascending")])
+        table = table.sort_by([("grid", "ascending"), ("episode", "ascending"), (_PART, "ascending")])
         keys = list(zip(table.column("grid").to_pylist(), table.column("episode").to_pylist()))
-        keep = [k for k in range(len(keys)) if k == 0 or keys[k] != keys[k - 1]]  # a chunk stored twice
-        return table.take(keep)
+        keep, drop = [], set()
+        for k in range(len(keys)):
+            if k and keys[k] == keys[k - 1]:  # a chunk stored twice (concurrent runs): the same row, unless damaged
+                a, b = (_comparable(r) for r in table.slice(k - 1, 2).to_pylist())
+                if a != b:
+                    drop.add(keys[k])
+                    self._problem(f"grid point {keys[k][0]} episode {keys[k][1]} is stored twice and the rows disagree "
+                                  f"({names[table.column(_PART)[k - 1].as_py()]}, "
+                                  f"{names[table.column(_PART)[k].as_py()]}); skipped, it runs again on resume")
+            else:
+                keep.append(k)
+        keep = [k for k in keep if keys[k] not in drop]
+        table = table.take(pa.array(keep, type=pa.int64()))
+        return table.drop_columns([_PART])
 
     def _problem(self, message: str) -> None:
         self.problems.append(message)
-        warn(message)
+        if self.echo:
+            warn(message)
 
     def _read_part(self, f: Path, campaign: Campaign):
         """A part's valid rows, or None when the part is damaged (then moved to parts/damaged/)."""
@@ -162,6 +179,14 @@ class Store:
             drop = {r for rows in bad.values() for r in rows}
             t = t.take(pa.array([k for k in range(t.num_rows) if k not in drop], type=pa.int64()))
         return t
+
+
+_PART = "__part"  # which part a row came from, while reading
+
+
+def _comparable(row: dict) -> dict:
+    """A row as compared between two copies: without its wall time and part, NaN equal to NaN."""
+    return {k: ("nan" if isinstance(v, float) and v != v else v) for k, v in row.items() if k not in ("wall_s", _PART)}
 
 
 def _text(path: Path) -> str | None:
