@@ -285,3 +285,11 @@ def test_public_api_functions_name_the_bad_argument():
         with pytest.raises(kind) as e:
             call()
         assert re.search(message, str(e.value)), (message, str(e.value))
+
+
+def test_a_command_far_above_the_surface_is_refused_a_little_above_is_a_broach_test():
+    from auv_sim.experiments.scenario import ScenarioError
+
+    with pytest.raises(ScenarioError, match=r"\[command\] size_m commands 1e\+06 m above the surface"):
+        load("pid-step").with_changes(command={"size_m": -1e6 - 15})
+    load("pid-step").with_changes(command={"size_m": -20.0}, envelope={"max_depth_error_m": 50.0})  # tests/test_heading

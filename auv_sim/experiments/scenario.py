@@ -227,12 +227,6 @@ def parse(doc: Mapping[str, Any], path: Path | None = None) -> Scenario:
         key = f"steps[{i}]" if cmd["kind"] == "sequence" else "time_s"
         if not 0 <= ts < duration:
             c.fail("command", key, f"must start within the run, 0 <= t < duration_s = {duration:g} s", ts)
-    depths = [(f"steps[{i}]", s[1]) for i, s in enumerate(steps)] if cmd["kind"] == "sequence" else [("size_m", size)]
-    for key, d in depths:
-        if pl["start_depth_m"] + d > RATED_DEPTH_M:
-            c.fail("command", key, f"commands {pl['start_depth_m'] + d:g} m of depth ([plant] start_depth_m = "
-                   f"{pl['start_depth_m']:g} m plus the relative command), beyond the REMUS 100's rated "
-                   f"{RATED_DEPTH_M:g} m", d)
 
     c.number("disturbance", "sine_amplitude_deg", dist["sine_amplitude_deg"])
     c.number("disturbance", "sine_frequency_rad_s", dist["sine_frequency_rad_s"])
@@ -245,6 +239,7 @@ def parse(doc: Mapping[str, Any], path: Path | None = None) -> Scenario:
 
     c.positive("envelope", "max_depth_error_m", env["max_depth_error_m"])
     c.positive("envelope", "max_pitch_deg", env["max_pitch_deg"], hi=90.0)
+    _check_command_depths(c, cmd["kind"], size, steps, pl["start_depth_m"], env["max_depth_error_m"])
     # Noise of one sigma beyond the envelope would measure the vehicle outside it most of the time.
     for key, limit_key in (("noise_depth_m", "max_depth_error_m"), ("noise_pitch_deg", "max_pitch_deg")):
         if dist[key] > env[limit_key]:
@@ -256,6 +251,23 @@ def parse(doc: Mapping[str, Any], path: Path | None = None) -> Scenario:
     disturbances = Disturbances(**dist_kw, current_ned_mps=current, seed=sc["seed"])
     return Scenario(sc["name"], sc["description"], duration, dt, sc["seed"], pl, dict(ctrl), command,
                     disturbances, dict(env), path, {k: dict(v) for k, v in t.items()})
+
+
+def _check_command_depths(c: _Checker, kind: str, size_m: float, steps, start_depth_m: float,
+                          max_error_m: float) -> None:
+    """Commanded depths (relative to the start) must put the vehicle no deeper than the rated depth,
+    and no further above the surface than the envelope's ``max_depth_error_m`` (such a run can only
+    broach; a little above the surface is how a broach is tested)."""
+    depths = [(f"steps[{i}]", s[1]) for i, s in enumerate(steps)] if kind == "sequence" else [("size_m", size_m)]
+    for key, d in depths:
+        depth = start_depth_m + d
+        if depth > RATED_DEPTH_M:
+            c.fail("command", key, f"commands {depth:g} m of depth ([plant] start_depth_m = {start_depth_m:g} m "
+                   f"plus the relative command), beyond the REMUS 100's rated {RATED_DEPTH_M:g} m", d)
+        if depth < -max_error_m:
+            c.fail("command", key, f"commands {-depth:g} m above the surface ([plant] start_depth_m = "
+                   f"{start_depth_m:g} m plus the relative command), more than the envelope's "
+                   f"max_depth_error_m = {max_error_m:g} m", d)
 
 
 def _check_heading_hold(c: _Checker, cs) -> None:
