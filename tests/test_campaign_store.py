@@ -12,7 +12,8 @@ import pyarrow.parquet as pq
 import pytest
 
 from auv_sim.cli import main
-from auv_sim.experiments import campaign as C, campaign_store as S
+from auv_sim.experiments import campaign as C
+from auv_sim.experiments import campaign_store as S
 from auv_sim.experiments.scenario import SCENARIO_DIR
 
 SPEC = """[campaign]
@@ -208,7 +209,7 @@ def test_resume_redoes_the_episodes_of_a_damaged_part(tmp_path, capsys):
     p = write_spec(tmp_path, SPEC.replace("episodes = 4", "episodes = 2"))
     out = tmp_path / "out"
     assert main(["campaign", "run", str(p), "--out", str(out)]) == 0
-    part = sorted((out / "parts").glob("*.parquet"))[0]
+    part = min((out / "parts").glob("*.parquet"))
     part.write_bytes(part.read_bytes()[:50])
     capsys.readouterr()
     assert main(["campaign", "run", str(p), "--out", str(out)]) == 0
@@ -244,7 +245,7 @@ def test_rows_outside_the_spec_are_skipped_and_named(tmp_path, capsys):
                 "status not one of"):
         assert why in err
     text = (out / "report.md").read_text()
-    assert "## Skipped" in text and "replay {} 9 ".format(out) not in text and "--grid 7" not in text
+    assert "## Skipped" in text and f"replay {out} 9 " not in text and "--grid 7" not in text
 
 
 def test_report_header_names_the_grid_and_lists_the_worst_of_each_controller(tmp_path, capsys):

@@ -200,6 +200,7 @@ def input_digests(c: Campaign) -> dict[str, str]:
             w = sc.controller["settings"].get("weights")
             if w is None:
                 from auv_sim.controllers.nn_mrac import weights_path
+
                 from ..vehicle.linear import from_coefficients
 
                 w = weights_path(from_coefficients(design_coefficients(sc.plant)))
@@ -378,9 +379,9 @@ def _check_space(c: Campaign, where: str) -> None:
     then with every key at its centre (grid: first value) and at the corners of the drawn numbers,
     must make a valid scenario and controller; an error names the key and the value. Distinct
     values one at a time, not the product: a 400 x 100 grid is 500 checks per base scenario."""
+    from ..vehicle.linear import from_coefficients
     from .experiment import build_controller
     from .scenario import design_coefficients
-    from ..vehicle.linear import from_coefficients
 
     keys = {k: [(f"value {i}", v) for i, v in enumerate(vals)] for k, vals in c.grid.items() if k != "scenario"}
     keys.update({k: _extremes(d) for k, d in c.vary.items()})

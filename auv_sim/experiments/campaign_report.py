@@ -54,8 +54,8 @@ def _header(campaign, table, store) -> list[str]:
              + f", seed {campaign.seed}; {stored}. Failed = diverged or left the envelope; percentiles over the "
              "episodes where the figure exists (settling: settled episodes)."]
     if store.changed:
-        lines += ["", f"Note: {', '.join(store.changed)} changed since these rows were run; "
-                  "replay refuses them (it would run other episodes)."]
+        lines += ["", (f"Note: {', '.join(store.changed)} changed since these rows were run; "
+                       "replay refuses them (it would run other episodes).")]
     if store.problems:
         lines += ["", "## Skipped", ""] + [f"- {p}" for p in store.problems]
     return lines

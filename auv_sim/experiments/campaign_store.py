@@ -186,7 +186,7 @@ _PART = "__part"  # which part a row came from, while reading
 
 def _comparable(row: dict) -> dict:
     """A row as compared between two copies: without its wall time and part, NaN equal to NaN."""
-    return {k: ("nan" if isinstance(v, float) and v != v else v) for k, v in row.items() if k not in ("wall_s", _PART)}
+    return {k: ("nan" if isinstance(v, float) and math.isnan(v) else v) for k, v in row.items() if k not in ("wall_s", _PART)}
 
 
 def _text(path: Path) -> str | None:
