@@ -293,3 +293,11 @@ def test_a_command_far_above_the_surface_is_refused_a_little_above_is_a_broach_t
     with pytest.raises(ScenarioError, match=r"\[command\] size_m commands 1e\+06 m above the surface"):
         load("pid-step").with_changes(command={"size_m": -1e6 - 15})
     load("pid-step").with_changes(command={"size_m": -20.0}, envelope={"max_depth_error_m": 50.0})  # tests/test_heading
+
+
+def test_an_open_loop_run_beyond_the_rated_depth_is_refused(tmp_path, capsys):
+    from auv_sim.cli import main
+
+    assert main(["openloop", "--depth", "1e6", "--out", str(tmp_path / "o.csv")]) == 2
+    assert "depth_m = 1e+06 m starts beyond the REMUS 100's rated 100 m" in capsys.readouterr().err
+    assert not (tmp_path / "o.csv").exists()

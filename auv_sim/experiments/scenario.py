@@ -11,7 +11,7 @@ from typing import Any, Mapping
 from ..common.arguments import of_type
 from ..common.errors import InputError
 from ..common.tomldata import is_plain_name, read_named
-from ..vehicle.coefficients import FIN_LIMIT_RANGE_DEG, CoefficientError, resolve
+from ..vehicle.coefficients import FIN_LIMIT_RANGE_DEG, RATED_DEPTH_M, CoefficientError, resolve
 from ..vehicle.linear import from_coefficients
 from .closed_loop import DEFAULT_START_DEPTH_M
 from .signals import WHERE, DepthCommand, Disturbances
@@ -41,11 +41,6 @@ SCHEMA: dict[str, dict[str, Any]] = {
 # so this bounds one run's memory to about 200 MB (2.8 h at the default 10 ms).
 MAX_STEPS = 1_000_000
 MAX_TIMESTEP_S = 0.1
-# The REMUS 100 is rated to 100 m (the "100" of its name; e.g. CMOP's description of the vehicle,
-# "designed for operation in coastal environments up to 100 meters in depth",
-# http://www.stccmop.org/news/2008/auv-acquisition). No start depth or commanded depth (start depth
-# plus the relative command) may go beyond it.
-RATED_DEPTH_M = 100.0
 
 
 class Replace(dict):

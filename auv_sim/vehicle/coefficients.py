@@ -168,6 +168,13 @@ class CoefficientSet:
                               MappingProxyType(entries), self.path)
 
 
+# The REMUS 100 is rated to 100 m (the "100" of its name; e.g. CMOP's description of the vehicle,
+# "designed for operation in coastal environments up to 100 meters in depth",
+# http://www.stccmop.org/news/2008/auv-acquisition). Scenarios and open-loop runs refuse to start or
+# command a depth beyond it.
+RATED_DEPTH_M = 100.0
+
+
 def rigid_body_mass_matrix(cs: CoefficientSet) -> np.ndarray:
     """M_RB about the body origin (the CB): [[m I, -m S(r_g)], [m S(r_g), I_o]] (Fossen 2011, eq. 3.44),
     with the inertia I_o = diag(I_xx, I_yy, I_zz) given about the CB (Prestero 2001 Table 2.6)."""

@@ -14,6 +14,7 @@ import numpy as np
 from ..common.atomic import atomic_path
 from ..common.errors import InputError
 from ..common.interrupts import deferred_signals, raise_if_interrupted
+from .coefficients import RATED_DEPTH_M
 from .plant import PlantDiverged
 
 COLUMNS = ("t", "x", "z", "theta", "u", "w", "q", "fin_cmd", "fin")
@@ -119,6 +120,9 @@ def run_openloop(plant, command: "Callable[[float], float] | Sequence[tuple[floa
         raise TypeError(f"run_openloop: plant must be a RemusPlant or LinearPlant, got {shown(plant)}")
     if not callable(command):
         command = piecewise_constant(command)
+    depth = initial.get("depth_m", 0.0)
+    if isinstance(depth, (int, float)) and not isinstance(depth, bool) and depth > RATED_DEPTH_M:
+        raise InputError(f"run_openloop: depth_m = {depth:g} m starts beyond the REMUS 100's rated {RATED_DEPTH_M:g} m")
     n = step_count(duration_s, plant.timestep_s)
     raw = np.empty((n + 1, plant.LOG_WIDTH))
     done = 0
