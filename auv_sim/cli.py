@@ -82,6 +82,18 @@ def _count(text: str) -> int:
     return v
 
 
+def _workers(text: str) -> int:
+    from .experiments.campaign_workers import MAX_WORKERS
+
+    try:
+        v = int(text)
+    except ValueError:
+        v = 0
+    if not 1 <= v <= MAX_WORKERS:
+        raise argparse.ArgumentTypeError(f"expected an integer in 1..{MAX_WORKERS}, got {text!r}")
+    return v
+
+
 positive, nonnegative, finite = _number("positive"), _number("nonnegative"), _number("finite")
 
 
@@ -321,13 +333,19 @@ def _cmd_study(args) -> int:
 
 def _cmd_campaign(args) -> int:
     from .experiments.campaign import load_campaign
-    from .experiments.campaign_run import run_campaign
+    from .experiments.campaign_run import WorkersLost, run_campaign
     from .experiments.campaign_store import Store
 
     if args.action == "run":
         campaign = load_campaign(args.target)
         out = args.out if args.out is not None else Path("runs") / f"campaign-{campaign.name}"
-        path = run_campaign(campaign, out, workers=max(1, args.workers), backend=args.backend, address=args.address)
+        try:
+            path = run_campaign(campaign, out, workers=args.workers, backend=args.backend, address=args.address)
+        except (Interrupted, WorkersLost) as e:
+            stored, total = len(Store(out).done()), campaign.episodes * len(campaign.grid_points())
+            print(f"auv-sim: {e}; {stored} of {total} episodes are stored in {out} and the same command resumes",
+                  file=sys.stderr)
+            return e.exit_status if isinstance(e, Interrupted) else 1
         print(f"campaign {campaign.name}: {campaign.episodes} episodes x {len(campaign.grid_points())} grid points; "
               f"results in {path}")
         return 0
@@ -390,7 +408,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("target", help="run: the spec (name in campaigns/ or a .toml path); report, replay: the folder")
     c.add_argument("episode", nargs="?", type=_count, default=None, help="replay: the episode index")
     c.add_argument("--out", type=Path, default=None, help="run: the campaign folder (default runs/campaign-NAME)")
-    c.add_argument("--workers", type=_count, default=1, help="run: worker processes (default 1)")
+    c.add_argument("--workers", type=_workers, default=None,
+                   help="run: worker processes, at most the usable CPUs and the chunks (default: the usable CPUs)")
     c.add_argument("--backend", choices=["local", "ray"], default="local",
                    help="run: local worker processes, or Ray (pip install -e \".[ray]\")")
     c.add_argument("--address", default=None, help="run, Ray: the cluster address (default: start a local Ray)")

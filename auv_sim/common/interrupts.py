@@ -27,6 +27,9 @@ class Interrupted(KeyboardInterrupt):
         self.signum = signum
         self.exit_status = 128 + signum
 
+    def __reduce__(self):  # picklable, so that it crosses a process pool unchanged
+        return type(self), (self.signum,)
+
 
 def _record(signum, frame) -> None:
     if _pending:
@@ -49,7 +52,8 @@ def deferred_signals():
         return
     old = {s: signal.getsignal(s) for s in SIGNALS}
     for s in SIGNALS:
-        signal.signal(s, _record)
+        if old[s] is not signal.SIG_IGN:  # an ignored signal stays ignored (campaign workers: the parent decides)
+            signal.signal(s, _record)
     _active = True
     ok = False
     try:

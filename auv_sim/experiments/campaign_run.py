@@ -5,16 +5,17 @@ from __future__ import annotations
 import json
 import math
 import os
-import sys
 from pathlib import Path
 
 import numpy as np
 
+from ..common import logs
 from ..common.atomic import atomic_path
 from ..common.errors import InputError
-from ..common.interrupts import raise_if_interrupted
+from ..common.interrupts import deferred_signals, raise_if_interrupted
 from .campaign import Campaign
 from .campaign_store import Store
+from .campaign_workers import leave_signals_to_parent, useful_workers
 
 
 def run_episode(campaign: Campaign, grid_index: int, episode: int) -> dict:
@@ -50,12 +51,6 @@ def _cell(v):
     return v if isinstance(v, (int, float, str, bool)) else json.dumps(v)
 
 
-def _worker_init() -> None:
-    import signal
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent takes Ctrl-C and stops the pool
-
-
 def _run_chunk(campaign: Campaign, tasks: list[tuple[int, int]], batch: bool = True) -> list[dict]:
     """Rows of a chunk of (grid point, episode): episodes that can share a batched loop run together
     (``batch=False``: one at a time, for benchmarks)."""
@@ -67,95 +62,130 @@ def _run_chunk(campaign: Campaign, tasks: list[tuple[int, int]], batch: bool = T
     return [_row(campaign, g, i, sc, values, exp) for (g, i), (sc, values), exp in zip(tasks, drawn, exps)]
 
 
-def _run_ray(campaign: Campaign, chunks, store: "Store", bar, workers: int, address: str | None,
-             batch: bool = True) -> None:
-    """Chunks as Ray tasks (one CPU each) on the cluster at ``address``, or on a local Ray started
-    here with ``workers`` CPUs; tasks return rows, which are stored as they come."""
+class WorkersLost(RuntimeError):
+    """Workers kept dying (killed from outside, out of memory) after the chunks were retried; what
+    finished is stored and the same command resumes."""
+
+
+POOL_RESTARTS = 2  # a pool whose worker died is replaced this many times before the campaign gives up
+
+
+def _run_local(campaign: Campaign, chunks: list, store: Store, bar, workers: int, batch: bool) -> None:
+    """Chunks in ``workers`` spawned processes, each stored as it finishes. A worker that dies breaks
+    its pool (Python cannot tell which chunk killed it): the unfinished chunks run again in a new one."""
+    env = {v: os.environ.get(v) for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
+    for v in env:
+        os.environ[v] = "1"  # one BLAS thread per worker: OpenBLAS threads spin
     try:
-        import ray
-    except ImportError:
-        raise InputError("--backend ray needs Ray: pip install -e \".[ray]\"") from None
-    started = not ray.is_initialized()
-    if started:
-        env = {"env_vars": {v: "1" for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}}
-        kwargs = {"address": address} if address else {"num_cpus": workers, "include_dashboard": False}
-        ray.init(runtime_env=env, log_to_driver=False, **kwargs)
-    try:
-        task = ray.remote(num_cpus=1)(_run_chunk)
-        campaign_ref = ray.put(campaign)
-        pending = {task.remote(campaign_ref, c, batch): c for c in chunks}
-        try:
-            while pending:
-                finished, _ = ray.wait(list(pending), num_returns=1, timeout=0.2)
-                for ref in finished:
-                    c = pending.pop(ref)
-                    store.write_part(ray.get(ref))
-                    if bar is not None:
-                        bar.update(len(c))
-                raise_if_interrupted()
-        except BaseException:
-            for ref in pending:
-                ray.cancel(ref, force=True)
-            raise
+        for restart in range(POOL_RESTARTS + 1):
+            chunks = _run_pool(campaign, chunks, store, bar, workers, batch)
+            if not chunks:
+                return
+        raise WorkersLost(f"worker processes died {POOL_RESTARTS + 1} times (killed from outside, or out of "
+                          f"memory?); {sum(map(len, chunks))} episodes were not run")
     finally:
-        if started:
-            ray.shutdown()
+        for v, old in env.items():
+            if old is None:
+                os.environ.pop(v, None)
+            else:
+                os.environ[v] = old
 
 
-def run_campaign(campaign: Campaign, out: Path, *, workers: int = 1, chunk: int = 32, progress: bool = True,
-                 backend: str = "local", address: str | None = None, batch: bool = True) -> Path:
+def _run_pool(campaign: Campaign, chunks: list, store: Store, bar, workers: int, batch: bool) -> list:
+    """One process pool over ``chunks``; returns the chunks lost to a worker's death. On an interrupt
+    (or any error) the finished chunks are stored first, then the workers are killed: they ignore
+    the group's signals and would otherwise finish their chunks."""
+    import multiprocessing as mp
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    from concurrent.futures.process import BrokenProcessPool
+
+    pool = ProcessPoolExecutor(min(workers, len(chunks)), mp_context=mp.get_context("spawn"),
+                               initializer=leave_signals_to_parent, initargs=(os.getpid(),))
+    pending, lost = {}, []
+    try:
+        pending = {pool.submit(_run_chunk, campaign, c, batch): c for c in chunks}
+        while pending:
+            finished, _ = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
+            raise_if_interrupted()
+            for f in finished:
+                c = pending.pop(f)
+                try:
+                    rows = f.result()
+                except BrokenProcessPool:
+                    lost.append(c)
+                    continue
+                _store(store, bar, c, rows)
+        return lost
+    except BaseException:
+        for f, c in pending.items():
+            if f.done() and not f.cancelled() and f.exception() is None:
+                _store(store, bar, c, f.result())
+        _kill_workers(pool)
+        raise
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _store(store: Store, bar, chunk: list, rows: list[dict]) -> None:
+    store.write_part(rows)
+    if bar is not None:
+        bar.update(len(chunk))
+
+
+def _kill_workers(pool) -> None:
+    pool.shutdown(wait=False, cancel_futures=True)
+    kill = getattr(pool, "kill_workers", None)  # Python 3.14
+    if kill is not None:
+        kill()
+        return
+    for p in list((getattr(pool, "_processes", None) or {}).values()):
+        try:
+            p.kill()
+        except (OSError, ValueError):  # already gone, or closed
+            pass
+
+
+def run_campaign(campaign: Campaign, out: Path, *, workers: int | None = None, chunk: int = 32,
+                 progress: bool = True, backend: str = "local", address: str | None = None,
+                 batch: bool = True) -> Path:
     """Run every (grid point, episode) not yet stored in ``out``; write ``results.parquet``.
     ``backend``: "local" (worker processes here) or "ray" (an existing cluster at ``address``, or a
-    local Ray started with ``workers`` CPUs); the rows are the same either way."""
+    local Ray started with ``workers`` CPUs); the rows are the same either way. ``workers``: at most
+    the usable CPUs and the chunks (default: the usable CPUs; stderr says when it is capped).
+    SIGINT, SIGTERM and SIGHUP stop it after storing what finished (:class:`Interrupted`)."""
     if backend not in ("local", "ray"):
         raise InputError(f"--backend {backend!r} unknown; use local or ray")
-    from concurrent.futures import ProcessPoolExecutor, wait, FIRST_COMPLETED
-    import multiprocessing as mp
-
     store = Store(out, campaign)
     done = store.done()
     todo = [(g, i) for g in range(len(campaign.grid_points())) for i in range(campaign.episodes) if (g, i) not in done]
     chunks = [todo[k:k + chunk] for k in range(0, len(todo), chunk)]
+    n_workers, note = useful_workers(workers, len(chunks))
+    if backend == "ray" and address:
+        where = f"the Ray cluster at {address}"
+    else:
+        where = f"{n_workers} {'Ray ' if backend == 'ray' else ''}worker{'s' * (n_workers != 1)}"
+        if note:
+            logs.info(f"auv-sim: {note}")
+    logs.info(f"{campaign.name}: {len(todo)} episodes to run on {where}"
+              + (f" ({len(done)} already stored in {out})" if done else ""))
     bar = None
-    if progress:
-        from tqdm import tqdm
-
-        bar = tqdm(total=len(todo), desc=campaign.name, unit="episode", file=sys.stderr)
+    if progress and todo:
+        bar = logs.progress_bar(total=len(todo), desc=campaign.name, unit="episode")
     try:
-        if backend == "ray":
-            _run_ray(campaign, chunks, store, bar, max(1, workers), address, batch)
-        elif workers <= 1:
-            for c in chunks:
-                store.write_part(_run_chunk(campaign, c, batch))
-                if bar is not None:
-                    bar.update(len(c))
-                raise_if_interrupted()
-        else:
-            env = {v: os.environ.get(v) for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}
-            for v in env:
-                os.environ[v] = "1"  # one BLAS thread per worker: OpenBLAS threads spin
-            try:
-                with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn"), initializer=_worker_init) as pool:
-                    pending = {pool.submit(_run_chunk, campaign, c, batch): c for c in chunks}
-                    try:
-                        while pending:
-                            finished, _ = wait(pending, return_when=FIRST_COMPLETED, timeout=0.2)
-                            for f in finished:
-                                c = pending.pop(f)
-                                store.write_part(f.result())
-                                if bar is not None:
-                                    bar.update(len(c))
-                            raise_if_interrupted()
-                    except BaseException:
-                        for f in pending:
-                            f.cancel()
-                        raise
-            finally:
-                for v, old in env.items():
-                    if old is None:
-                        os.environ.pop(v, None)
-                    else:
-                        os.environ[v] = old
+        with deferred_signals():
+            if not todo:
+                pass
+            elif backend == "ray":
+                from .campaign_ray import run_ray
+
+                run_ray(campaign, chunks, lambda c, rows: _store(store, bar, c, rows), n_workers, address,
+                        batch)
+            elif n_workers == 1:
+                for c in chunks:
+                    _store(store, bar, c, _run_chunk(campaign, c, batch))
+                    raise_if_interrupted()
+            else:
+                _run_local(campaign, chunks, store, bar, n_workers, batch)
     finally:
         if bar is not None:
             bar.close()

@@ -1,0 +1,149 @@
+"""The Ray backend of a campaign: chunks as Ray tasks on a cluster, or on a local Ray started here.
+
+What it adds to Ray: an address is checked in seconds (Ray itself waits minutes on a port where no
+cluster answers) and refused in one line; Ray's own SIGTERM handler (``sys.exit``) is replaced by the
+caller's again, so an interrupt stores what finished and exits 128 + signal; a local Ray dies with
+its parent (:class:`~.campaign_workers.Watchdog`); a chunk whose node or worker died runs again.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import sys
+import tempfile
+import threading
+from contextlib import contextmanager
+
+from ..common.errors import InputError
+from ..common.interrupts import raise_if_interrupted
+from .campaign_workers import GROUP_SIGNALS, Watchdog
+
+PROBE_S = 5.0  # how long an address may take to accept a TCP connection
+CONNECT_S = 5  # then how long Ray may try to reach its GCS there (RAY_gcs_server_port_wait_time_s overrides)
+CHUNK_RETRIES = 3  # Ray retries a task whose worker or node died; then the runner resubmits it this often
+BLAS_ENV = {"env_vars": {v: "1" for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}}
+
+
+def check_address(address: str) -> None:
+    """Refuse an address that is not ``auto``, ``HOST:PORT`` or ``ray://HOST:PORT``, or where nothing
+    accepts a connection within :data:`PROBE_S`."""
+    if address == "auto":
+        return
+    client = address.startswith("ray://")
+    host, sep, port = address.removeprefix("ray://").rpartition(":")
+    host = host.strip("[]")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise InputError(f"--address {address!r}: expected auto, HOST:PORT or ray://HOST:PORT")
+    if client:
+        try:
+            import grpc  # noqa: F401  (what ray[client] adds)
+        except ImportError:
+            raise InputError(f"--address {address}: the Ray client needs pip install \"ray[client]\" "
+                             "(or this package's ray extra)") from None
+    try:
+        socket.create_connection((host, int(port)), timeout=PROBE_S).close()
+    except OSError as e:
+        reason = f"no answer in {PROBE_S:g} s" if isinstance(e, TimeoutError) else (e.strerror or str(e))
+        raise InputError(f"--address {address}: no Ray cluster there ({reason})") from None
+
+
+def _init(address: str | None, workers: int) -> None:
+    import ray
+
+    kwargs = {"address": address} if address else {"num_cpus": workers, "include_dashboard": False}
+    main = threading.current_thread() is threading.main_thread()
+    handlers = {s: signal.getsignal(s) for s in GROUP_SIGNALS} if main else {}
+    if address:  # a port that answers but is no Ray GCS: Ray retries once a second, 20 times by default
+        os.environ.setdefault("RAY_gcs_server_port_wait_time_s", str(CONNECT_S))
+    try:
+        with _stderr_kept_on_success(bool(address)):  # the failed retries' C++ warnings, one a second
+            ray.init(runtime_env=BLAS_ENV, log_to_driver=False, logging_level="ERROR", **kwargs)
+    except (ConnectionError, ValueError, RuntimeError, TimeoutError) as e:
+        first = (str(e).strip().splitlines() or [type(e).__name__])[0]
+        raise InputError(f"--address {address}: {first}" if address else f"--backend ray: {first}") from None
+    finally:
+        for s, h in handlers.items():  # ray.init sets SIGTERM to sys.exit(15)
+            signal.signal(s, h)
+
+
+@contextmanager
+def _stderr_kept_on_success(divert: bool):
+    """Divert file descriptor 2 into a temporary file; give it back to stderr only if the block succeeds."""
+    if not divert:
+        yield
+        return
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as f:
+        os.dup2(f.fileno(), 2)
+        ok = False
+        try:
+            yield
+            ok = True
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            if ok:
+                f.seek(0)
+                sys.stderr.write(f.read().decode(errors="replace"))
+
+
+def _lost_errors() -> tuple:
+    import ray.exceptions as rx
+
+    names = ("NodeDiedError", "WorkerCrashedError", "ObjectLostError", "OwnerDiedError", "LocalRayletDiedError")
+    return tuple(getattr(rx, n) for n in names if hasattr(rx, n))
+
+
+def run_ray(campaign, chunks: list, store_rows, workers: int, address: str | None, batch: bool = True) -> None:
+    """Chunks as Ray tasks (one CPU each) on the cluster at ``address``, or on a local Ray started
+    here with ``workers`` CPUs; ``store_rows(chunk, rows)`` is called as each returns."""
+    try:
+        import ray
+    except ImportError:
+        raise InputError("--backend ray needs Ray: pip install -e \".[ray]\"") from None
+    from .campaign_run import WorkersLost, _run_chunk
+
+    started = not ray.is_initialized()
+    watchdog = None
+    if started:
+        if address:
+            check_address(address)
+        else:
+            watchdog = Watchdog()  # before ray.init: a kill during the start is covered too
+    try:
+        if started:
+            _init(address, workers)
+        task = ray.remote(num_cpus=1, max_retries=CHUNK_RETRIES)(_run_chunk)
+        campaign_ref = ray.put(campaign)
+        lost = _lost_errors()
+        pending = {task.remote(campaign_ref, c, batch): (c, 0) for c in chunks}
+        try:
+            while pending:
+                ready, _ = ray.wait(list(pending), num_returns=len(pending), timeout=0.2)
+                raise_if_interrupted()
+                for ref in ready:
+                    c, tries = pending.pop(ref)
+                    try:
+                        rows = ray.get(ref)
+                    except lost as e:
+                        if tries >= CHUNK_RETRIES:
+                            raise WorkersLost(f"a chunk of {len(c)} episodes failed {tries + 1} times on Ray: "
+                                              f"{type(e).__name__}") from None
+                        pending[task.remote(campaign_ref, c, batch)] = (c, tries + 1)
+                        continue
+                    store_rows(c, rows)
+        except BaseException:
+            for ref in pending:
+                try:
+                    ray.cancel(ref, force=True)
+                except Exception:  # noqa: BLE001 (a cluster going down: nothing left to cancel)
+                    pass
+            raise
+    finally:
+        if started and ray.is_initialized():
+            ray.shutdown()
+        if watchdog is not None:
+            watchdog.close()
