@@ -277,3 +277,24 @@ def test_a_ray_worker_node_dying_mid_campaign_costs_only_retries(tmp_path, full)
     finally:
         ray.shutdown()
         cluster.shutdown()
+
+
+def test_the_ray_client_address_gives_the_local_rows(tmp_path, full):
+    """The documented ``ray://HOST:PORT`` form (the ray extra brings ray[client])."""
+    pytest.importorskip("ray", reason="the ray extra is not installed (CI installs it)")
+    import socket
+
+    from ray.cluster_utils import Cluster
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    p, reference = full
+    cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 2, "include_dashboard": False,
+                                                            "ray_client_server_port": port})
+    try:
+        R.run_campaign(C.load_campaign(p), tmp_path / "out", chunk=CHUNK, progress=False, backend="ray",
+                       address=f"ray://127.0.0.1:{port}")
+    finally:
+        cluster.shutdown()
+    assert rows(tmp_path / "out") == reference
