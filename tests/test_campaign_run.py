@@ -293,8 +293,37 @@ def test_the_ray_client_address_gives_the_local_rows(tmp_path, full):
     cluster = Cluster(initialize_head=True, head_node_args={"num_cpus": 2, "include_dashboard": False,
                                                             "ray_client_server_port": port})
     try:
+        deadline = time.monotonic() + 60  # the client server starts after the head
+        while not _accepts(port):
+            assert time.monotonic() < deadline, "the Ray client server did not start"
+            time.sleep(0.1)
         R.run_campaign(C.load_campaign(p), tmp_path / "out", chunk=CHUNK, progress=False, backend="ray",
                        address=f"ray://127.0.0.1:{port}")
     finally:
         cluster.shutdown()
     assert rows(tmp_path / "out") == reference
+
+
+@linux_only
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
+def test_an_interrupt_while_the_workers_start_is_clean_too(tmp_path, signum):
+    """The signal reaches workers still importing, before their initializer ran."""
+    out = tmp_path / "out"
+    proc = cli(["campaign", "run", spec(tmp_path, 40), "--out", out, "--workers", 2], tmp_path)
+    deadline = time.monotonic() + 120
+    while not [k for k in descendants(proc.pid) if "spawn_main" in Path(f"/proc/{k}/cmdline").read_text()]:
+        assert proc.poll() is None and time.monotonic() < deadline, proc.communicate()
+        time.sleep(0.002)
+    workers = descendants(proc.pid)
+    os.killpg(proc.pid, signum)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 128 + signum, err
+    assert "Traceback" not in err and "KeyboardInterrupt" not in err, err
+    assert not alive(workers)
+
+
+def _accepts(port: int) -> bool:
+    import socket
+
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) == 0

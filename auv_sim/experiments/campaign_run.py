@@ -15,7 +15,7 @@ from ..common.errors import InputError
 from ..common.interrupts import deferred_signals, raise_if_interrupted
 from .campaign import Campaign
 from .campaign_store import Store
-from .campaign_workers import leave_signals_to_parent, useful_workers
+from .campaign_workers import leave_signals_to_parent, signals_blocked, useful_workers
 
 
 def run_episode(campaign: Campaign, grid_index: int, episode: int) -> dict:
@@ -103,7 +103,8 @@ def _run_pool(campaign: Campaign, chunks: list, store: Store, bar, workers: int,
                                initializer=leave_signals_to_parent, initargs=(os.getpid(),))
     pending, lost = {}, []
     try:
-        pending = {pool.submit(_run_chunk, campaign, c, batch): c for c in chunks}
+        with signals_blocked():  # workers start with the group's signals held until they ignore them
+            pending = {pool.submit(_run_chunk, campaign, c, batch): c for c in chunks}
         while pending:
             finished, _ = wait(pending, timeout=0.2, return_when=FIRST_COMPLETED)
             raise_if_interrupted()
@@ -115,6 +116,8 @@ def _run_pool(campaign: Campaign, chunks: list, store: Store, bar, workers: int,
                     lost.append(c)
                     continue
                 _store(store, bar, c, rows)
+        if lost:  # the pool is broken: its other workers would finish chunks nobody collects
+            _kill_workers(pool)
         return lost
     except BaseException:
         for f, c in pending.items():
@@ -133,16 +136,18 @@ def _store(store: Store, bar, chunk: list, rows: list[dict]) -> None:
 
 
 def _kill_workers(pool) -> None:
-    pool.shutdown(wait=False, cancel_futures=True)
+    """SIGKILL the pool's workers (they ignore SIGTERM, which Python's own clean-up of a broken pool
+    sends) and cancel what is queued."""
     kill = getattr(pool, "kill_workers", None)  # Python 3.14
     if kill is not None:
         kill()
-        return
-    for p in list((getattr(pool, "_processes", None) or {}).values()):
-        try:
-            p.kill()
-        except (OSError, ValueError):  # already gone, or closed
-            pass
+    else:
+        for p in list((getattr(pool, "_processes", None) or {}).values()):  # shutdown() sets it to None
+            try:
+                p.kill()
+            except (OSError, ValueError):  # already gone, or closed
+                pass
+    pool.shutdown(wait=False, cancel_futures=True)
 
 
 def run_campaign(campaign: Campaign, out: Path, *, workers: int | None = None, chunk: int = 32,

@@ -13,6 +13,7 @@ import signal
 import subprocess
 import sys
 import threading
+from contextlib import contextmanager
 
 MAX_WORKERS = 1024  # more is refused as a typo, not capped
 GROUP_SIGNALS = tuple(getattr(signal, n) for n in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, n))
@@ -50,11 +51,28 @@ def leave_signals_to_parent(parent_pid: int) -> None:
     """A worker's initializer: ignore the group's SIGINT, SIGTERM and SIGHUP (the parent decides),
     and die with the parent (Linux: a parent-death SIGKILL; elsewhere a thread watching its pid)."""
     for s in GROUP_SIGNALS:
-        signal.signal(s, signal.SIG_IGN)
+        signal.signal(s, signal.SIG_IGN)  # discards one held since the start (see signals_blocked)
+    if hasattr(signal, "pthread_sigmask"):
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, GROUP_SIGNALS)
     if not _parent_death_signal(signal.SIGKILL):
         threading.Thread(target=_exit_when_orphaned, args=(parent_pid,), daemon=True).start()
     if os.getppid() != parent_pid:  # the parent died before the death signal was armed
         os._exit(1)
+
+
+@contextmanager
+def signals_blocked():
+    """Hold the group's signals in this thread while it starts workers: a started process inherits
+    the mask, so a Ctrl-C during a worker's start-up waits, in that worker, for its initializer to
+    ignore it (not a KeyboardInterrupt traceback from its imports); here it is delivered on exit."""
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, GROUP_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def _parent_death_signal(signum: int) -> bool:
