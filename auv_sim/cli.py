@@ -40,13 +40,13 @@ EPILOG = """examples:
   auv-sim run mrac-step                 closed-loop MRAC, 2 m step, nonlinear plant (recording on)
   auv-sim run pid-step --set controller.settings.omega_depth=0.3 --seed 3 --duration 60
   auv-sim run scenarios/my.toml --no-record
-  auv-sim study paper                   the paper's 3 cases x 4 controllers x 2 plants (resumable)
+  auv-sim study paper                   the paper's study: 35 runs on 3 plants (about 10 s, resumable)
   auv-sim list                          scenarios, campaigns, coefficient sets, controllers
   auv-sim design --rise 1.68            the paper's specification: infeasible, and what is feasible
   auv-sim openloop --trim --schedule 0:0 2:-4 4:0 --duration 10 --out runs/openloop.csv
 
 Sign convention: SNAME (z down = depth, theta bow-up, stern plane > 0 dives). SI units, radians,
-except where an option says degrees. Exit status: 0 ok, 1 run failed, 2 bad input, 130/143 interrupted."""
+except where an option says degrees."""
 
 
 class Parser(argparse.ArgumentParser):
@@ -382,7 +382,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--duration", type=positive, default=None, help="the run's duration in s")
     r.set_defaults(func=_cmd_run)
 
-    s = sub.add_parser("study", help="run a study (the paper's: 3 cases x 4 controllers x 2 plants)")
+    s = sub.add_parser("study", help="run a study (the paper's: 3 cases x 4 controllers x 2 plants, plus the buoyant plant)")
     s.add_argument("name", choices=["paper"], help="which study")
     s.add_argument("--out", type=out_path, default=Path("runs/study-paper"), help="output folder")
     s.add_argument("--record", action="store_true", help="write one .rrd recording per run")

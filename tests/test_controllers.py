@@ -107,6 +107,7 @@ def test_nn_mrac_offline_weights_load_and_track():
 
 
 def test_nn_mrac_trains_on_a_small_seeded_dataset(tmp_path):
+    pytest.importorskip("torch", reason="training needs the nn extra (torch); .ci/run installs it")
     from auv_sim.controllers.nn_training import TrainingConfig, train
 
     cfg = TrainingConfig(scales=(1.0, 1.3), disturbances=("none",), horizon_s=3.0, iterations=3, hidden=4)
