@@ -17,7 +17,7 @@ import threading
 from contextlib import contextmanager
 
 from ..common.errors import InputError
-from ..common.interrupts import raise_if_interrupted
+from ..common.interrupts import Interrupted, raise_if_interrupted
 from .campaign_workers import GROUP_SIGNALS, Watchdog
 
 PROBE_S = 5.0  # how long an address may take to accept a TCP connection
@@ -63,6 +63,10 @@ def _init(address: str | None, workers: int) -> None:
     except (ConnectionError, ValueError, RuntimeError, TimeoutError) as e:
         first = (str(e).strip().splitlines() or [type(e).__name__])[0]
         raise InputError(f"--address {address}: {first}" if address else f"--backend ray: {first}") from None
+    except SystemExit as e:  # SIGTERM while ray.init ran its own handler
+        if e.code == signal.SIGTERM:
+            raise Interrupted(signal.SIGTERM) from None
+        raise
     finally:
         for s, h in handlers.items():  # ray.init sets SIGTERM to sys.exit(15)
             signal.signal(s, h)
@@ -100,6 +104,8 @@ def _lost_errors() -> tuple:
 def run_ray(campaign, chunks: list, store_rows, workers: int, address: str | None, batch: bool = True) -> None:
     """Chunks as Ray tasks (one CPU each) on the cluster at ``address``, or on a local Ray started
     here with ``workers`` CPUs; ``store_rows(chunk, rows)`` is called as each returns."""
+    # Ray's C++ failure handler (read at import) takes a SIGTERM during ray.init: a stack dump, SIGABRT
+    os.environ.setdefault("RAY_DISABLE_FAILURE_SIGNAL_HANDLER", "1")
     try:
         import ray
     except ImportError:

@@ -97,9 +97,9 @@ def _exit_when_orphaned(parent_pid: int, period_s: float = 1.0) -> None:
 
 # The watchdog runs as its own small interpreter (-I: no site, no auv_sim import), in its own session
 # so that the group's signals miss it, holding none of the caller's pipes. It notes the parent's
-# descendants started after it, twice a second; when its stdin pipe from the parent reaches EOF
-# without a "done" line (the parent died, by SIGKILL too), it SIGKILLs those still alive (checked by
-# pid and start time, so a reused pid is left alone).
+# descendants started after it, twice a second; when its stdin pipe from the parent says "kill" or
+# reaches EOF (the parent died, by SIGKILL too), it SIGKILLs those still alive (checked by pid and
+# start time, so a reused pid is left alone); "done" ends it without killing.
 _WATCHDOG = r"""
 import os, select, signal, sys
 parent = int(sys.argv[1])
@@ -135,9 +135,10 @@ while True:
         line = os.read(0, 64)
         if line.startswith(b"done"):
             sys.exit(0)
-        if not line:
+        if not line or line.startswith(b"kill"):
             break
     known.update((k, t) for k, t in descendants().items() if k not in before)
+known.update((k, t) for k, t in descendants().items() if k not in before)
 for pid, t in known.items():
     if t is not None and start(pid) == t:
         try:
@@ -164,12 +165,13 @@ class Watchdog:
     def pid(self) -> int | None:
         return self._proc.pid if self._proc else None
 
-    def close(self) -> None:
-        """The parent cleaned up itself: the watchdog leaves without killing anything."""
+    def close(self, kill_leftovers: bool = True) -> None:
+        """Stop watching; first kill what is left of the processes started since (a Ray whose start
+        was interrupted, agents that outlived their raylet), unless ``kill_leftovers`` is false."""
         if self._proc is None:
             return
         try:
-            self._proc.stdin.write(b"done\n")
+            self._proc.stdin.write(b"kill\n" if kill_leftovers else b"done\n")
             self._proc.stdin.close()
         except OSError:
             pass
