@@ -49,13 +49,29 @@ def rows(folder: Path) -> list[dict]:
             for r in table.to_pylist()]
 
 
+_started: list[subprocess.Popen] = []
+
+
+@pytest.fixture(autouse=True)
+def _no_strays():
+    """A failed test leaves no campaign running behind it."""
+    yield
+    while _started:
+        proc = _started.pop()
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.communicate()
+
+
 def cli(args: list, cwd: Path) -> subprocess.Popen:
     """``auv-sim ARGS`` (chunks of CHUNK episodes) in a process group of its own, as a shell starts it."""
     code = ("import functools, sys; from auv_sim.experiments import campaign_run as R; "
             f"R.run_campaign = functools.partial(R.run_campaign, chunk={CHUNK}); "
             f"from auv_sim.cli import main; sys.exit(main({[str(a) for a in args]!r}))")
-    return subprocess.Popen([sys.executable, "-c", code], cwd=cwd, env=ENV, stdout=subprocess.PIPE,
+    proc = subprocess.Popen([sys.executable, "-c", code], cwd=cwd, env=ENV, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, start_new_session=True)
+    _started.append(proc)
+    return proc
 
 
 def wait_for_parts(proc: subprocess.Popen, out: Path, n: int = 1) -> None:
