@@ -240,8 +240,8 @@ def test_bad_ray_addresses_fail_at_once_in_one_line(tmp_path, capsys, address, m
     assert main(["campaign", "run", str(spec(tmp_path, 2)), "--out", str(tmp_path / "out"), "--backend", "ray",
                  "--address", address]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert err[-1].startswith("auv-sim: error: ") and re.search(match, err[-1]), err
-    assert not any("Traceback" in line for line in err)
+    assert len(err) == 1 and err[0].startswith("auv-sim: error: ") and re.search(match, err[0]), err
+    assert not (tmp_path / "out").exists()
 
 
 @linux_only

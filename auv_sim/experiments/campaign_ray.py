@@ -26,6 +26,16 @@ CHUNK_RETRIES = 3  # Ray retries a task whose worker or node died; then the runn
 BLAS_ENV = {"env_vars": {v: "1" for v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")}}
 
 
+def check_ray() -> None:
+    """Refuse ``--backend ray`` without Ray installed."""
+    # Ray's C++ failure handler (read at import) takes a SIGTERM during ray.init: a stack dump, SIGABRT
+    os.environ.setdefault("RAY_DISABLE_FAILURE_SIGNAL_HANDLER", "1")
+    try:
+        import ray  # noqa: F401
+    except ImportError:
+        raise InputError("--backend ray needs Ray: pip install -e \".[ray]\"") from None
+
+
 def check_address(address: str) -> None:
     """Refuse an address that is not ``auto``, ``HOST:PORT`` or ``ray://HOST:PORT``, or where nothing
     accepts a connection within :data:`PROBE_S`."""
@@ -103,22 +113,16 @@ def _lost_errors() -> tuple:
 
 def run_ray(campaign, chunks: list, store_rows, workers: int, address: str | None, batch: bool = True) -> None:
     """Chunks as Ray tasks (one CPU each) on the cluster at ``address``, or on a local Ray started
-    here with ``workers`` CPUs; ``store_rows(chunk, rows)`` is called as each returns."""
-    # Ray's C++ failure handler (read at import) takes a SIGTERM during ray.init: a stack dump, SIGABRT
-    os.environ.setdefault("RAY_DISABLE_FAILURE_SIGNAL_HANDLER", "1")
-    try:
-        import ray
-    except ImportError:
-        raise InputError("--backend ray needs Ray: pip install -e \".[ray]\"") from None
+    here with ``workers`` CPUs; ``store_rows(chunk, rows)`` is called as each returns. The caller
+    ran :func:`check_ray` and :func:`check_address`."""
+    import ray
+
     from .campaign_run import WorkersLost, _run_chunk
 
     started = not ray.is_initialized()
     watchdog = None
-    if started:
-        if address:
-            check_address(address)
-        else:
-            watchdog = Watchdog()  # before ray.init: a kill during the start is covered too
+    if started and not address:
+        watchdog = Watchdog()  # before ray.init: a kill during the start is covered too
     try:
         if started:
             _init(address, workers)
@@ -128,19 +132,23 @@ def run_ray(campaign, chunks: list, store_rows, workers: int, address: str | Non
         pending = {task.remote(campaign_ref, c, batch): (c, 0) for c in chunks}
         try:
             while pending:
-                ready, _ = ray.wait(list(pending), num_returns=len(pending), timeout=0.2)
+                try:
+                    ready, _ = ray.wait(list(pending), num_returns=len(pending), timeout=0.2)
+                    for ref in ready:  # stored before an interrupt is raised: finished work is kept
+                        c, tries = pending.pop(ref)
+                        try:
+                            rows = ray.get(ref)
+                        except lost as e:
+                            if tries >= CHUNK_RETRIES:
+                                raise WorkersLost(f"a chunk of {len(c)} episodes failed {tries + 1} times on "
+                                                  f"Ray: {type(e).__name__}") from None
+                            pending[task.remote(campaign_ref, c, batch)] = (c, tries + 1)
+                            continue
+                        store_rows(c, rows)
+                except Exception:
+                    raise_if_interrupted()  # a local Ray going down with the group's signal: the signal's
+                    raise
                 raise_if_interrupted()
-                for ref in ready:
-                    c, tries = pending.pop(ref)
-                    try:
-                        rows = ray.get(ref)
-                    except lost as e:
-                        if tries >= CHUNK_RETRIES:
-                            raise WorkersLost(f"a chunk of {len(c)} episodes failed {tries + 1} times on Ray: "
-                                              f"{type(e).__name__}") from None
-                        pending[task.remote(campaign_ref, c, batch)] = (c, tries + 1)
-                        continue
-                    store_rows(c, rows)
         except BaseException:
             for ref in pending:
                 try:

@@ -160,6 +160,12 @@ def run_campaign(campaign: Campaign, out: Path, *, workers: int | None = None, c
     SIGINT, SIGTERM and SIGHUP stop it after storing what finished (:class:`Interrupted`)."""
     if backend not in ("local", "ray"):
         raise InputError(f"--backend {backend!r} unknown; use local or ray")
+    if backend == "ray":  # refused before the folder is touched
+        from .campaign_ray import check_address, check_ray
+
+        check_ray()
+        if address:
+            check_address(address)
     store = Store(out, campaign)
     done = store.done()
     todo = [(g, i) for g in range(len(campaign.grid_points())) for i in range(campaign.episodes) if (g, i) not in done]
