@@ -101,6 +101,7 @@ class Runner:
         self.env.update(MUJOCO_GL="disable", PYTHONUNBUFFERED="1", COLUMNS="100")
         self.env.pop("TQDM_DISABLE", None)
         self.env["AUV_SIM_CACHE"] = str(work / "cache")  # shared by the cases, not the user's
+        self.env["RAY_TMPDIR"] = str(work / "ray")  # our Ray sessions apart from anyone else's on the machine
 
     def cli(self, *args: str) -> list[str]:
         return [self.python, "-m", "auv_sim.cli", *map(str, args)]
