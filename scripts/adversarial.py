@@ -1482,8 +1482,13 @@ for _name, _expect, _body in SUITE_CASES:
 # ---- install: optional packages, packaged data ----
 
 def _without(c: Ctx, module: str, *args: str) -> Proc:
-    """The CLI with ``module`` made unimportable (a user who did not install that extra)."""
-    code = (f"import sys; sys.modules[{module!r}] = None\nfrom auv_sim.cli import main\nsys.exit(main({list(map(str, args))!r}))")
+    """The CLI with ``module`` made unimportable (a user who did not install that extra); a finder
+    refuses it, since a None in sys.modules trips libraries that probe sys.modules (scipy)."""
+    code = ("import sys\nclass Block:\n    def find_spec(self, name, path=None, target=None):\n"
+            f"        if name.split('.')[0] == {module!r}:\n"
+            "            raise ModuleNotFoundError(f'No module named {name!r}', name=name)\n"
+            "sys.meta_path.insert(0, Block())\nfrom auv_sim.cli import main\n"
+            f"sys.exit(main({list(map(str, args))!r}))")
     return c.r.py(code)
 
 
