@@ -407,7 +407,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("action", choices=["run", "report", "replay"])
     c.add_argument("target", help="run: the spec (name in campaigns/ or a .toml path); report, replay: the folder")
     c.add_argument("episode", nargs="?", type=_count, default=None, help="replay: the episode index")
-    c.add_argument("--out", type=Path, default=None, help="run: the campaign folder (default runs/campaign-NAME)")
+    c.add_argument("--out", type=out_path, default=None, help="run: the campaign folder (default runs/campaign-NAME)")
     c.add_argument("--workers", type=_workers, default=None,
                    help="run: worker processes, at most the usable CPUs and the chunks (default: the usable CPUs)")
     c.add_argument("--backend", choices=["local", "ray"], default="local",

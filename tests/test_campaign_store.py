@@ -309,3 +309,17 @@ def test_a_resume_restores_a_damaged_spec_toml_and_says_so(tmp_path, capsys):
     S.Store(out, c)
     assert f"{out / 'spec.toml'}: damaged or edited since the campaign ran; restored" in one_line(capsys.readouterr().err)
     assert (out / "spec.toml").read_text() == SPEC
+
+
+def test_a_part_keeps_the_metrics_of_every_row_when_its_first_run_stopped_early(tmp_path):
+    """A diverged run has no step metrics; first in its chunk, it must not drop them for the rest."""
+    c = C.load_campaign(write_spec(tmp_path))
+    rows = fake_rows(c, [(0, e) for e in range(4)])
+    for k in ("settling_time_s", "overshoot_pct", "rms_cmd_error_m", "peak_fin_deg"):
+        del rows[0][k]
+    rows[0].update(status="diverged", message="diverged at 3 s")
+    store = S.Store(tmp_path / "out", c)
+    store.write_part(rows)
+    table = store.table()
+    assert table.column("settling_time_s").to_pylist() == [None, 11.0, 12.0, 13.0]
+    assert table.column("status").to_pylist() == ["diverged", "ok", "ok", "ok"]

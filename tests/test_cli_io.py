@@ -105,7 +105,8 @@ def test_a_member_of_a_run_set_in_the_way_is_refused_before_the_run(tmp_path, ca
     assert sorted(p.name for p in tmp_path.iterdir()) == ["pid-step.json"]  # nothing simulated or written
 
 
-@pytest.mark.parametrize("command", [RUN, ["openloop", "--duration", "1"], ["study", "paper"]])
+@pytest.mark.parametrize("command", [RUN, ["openloop", "--duration", "1"], ["study", "paper"],
+                                     ["campaign", "run", "paper-robustness"]])
 def test_an_empty_out_is_an_error(tmp_path, capsys, command, monkeypatch):
     monkeypatch.chdir(tmp_path)
     rc = main([*command, "--out", ""])

@@ -106,12 +106,15 @@ class Store:
         return set(zip(table.column("grid").to_pylist(), table.column("episode").to_pylist()))
 
     def write_part(self, rows: list[dict]) -> None:
+        """Store a chunk's rows as one part. Its columns are every key of every row: a run that stopped
+        early has no step metrics, and a schema taken from such a first row would drop them for all."""
         import pyarrow as pa
         import pyarrow.parquet as pq
 
+        columns = list(dict.fromkeys(k for r in rows for k in r))
         first = min((r["grid"], r["episode"]) for r in rows)
         with atomic_path(self.parts / f"part-{first[0]:03d}-{first[1]:07d}-{os.getpid()}-{len(rows)}.parquet") as tmp:
-            pq.write_table(pa.Table.from_pylist(rows), tmp)
+            pq.write_table(pa.Table.from_pylist([{k: r.get(k) for k in columns} for r in rows]), tmp)
 
     def table(self):
         """Every valid stored row, one per (grid, episode), sorted; None before the first part.
