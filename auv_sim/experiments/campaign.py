@@ -187,7 +187,6 @@ def _bounds_mass(normal: list, bounds: list) -> float:
 def input_digests(c: Campaign) -> dict[str, str]:
     """Digests of what a campaign's rows depend on, labelled for messages ("base scenario pid-step")."""
     from ..vehicle.coefficients import resolve
-    from .scenario import design_coefficients
 
     out = {"spec": c.spec_digest, "version": VERSION, "draws": str(DRAWS_VERSION)}
     sets: set[str] = set()
@@ -196,15 +195,13 @@ def input_digests(c: Campaign) -> dict[str, str]:
         sc = load(base)
         out[f"base scenario {base}"] = _digest(sc.raw)
         sets.update(x for x in (sc.plant["coefficients"], sc.plant["design"]) if x != "auto")
-        if sc.controller["name"].startswith("nn-mrac") and sc.controller["settings"].get("mode") != "online":
-            w = sc.controller["settings"].get("weights")
-            if w is None:
-                from auv_sim.controllers.nn_mrac import weights_path
+        if sc.controller["settings"].get("weights") is not None:
+            weights.add(str(sc.controller["settings"]["weights"]))
+    # every shipped weights file: a [grid] or [vary] of the controller, the plant or its design can
+    # reach any of them, and they are small
+    from auv_sim.controllers.nn_mrac import WEIGHTS_DIR
 
-                from ..vehicle.linear import from_coefficients
-
-                w = weights_path(from_coefficients(design_coefficients(sc.plant)))
-            weights.add(str(w))
+    weights.update(str(w) for w in WEIGHTS_DIR.glob("*.npz"))
     for key, values in [*c.grid.items(), *((k, d["choice"]) for k, d in c.vary.items() if "choice" in d)]:
         if key in ("plant.coefficients", "plant.design"):
             sets.update(v for v in values if isinstance(v, str) and v != "auto")
