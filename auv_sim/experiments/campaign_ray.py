@@ -18,7 +18,7 @@ from contextlib import contextmanager
 
 from ..common.errors import InputError
 from ..common.interrupts import Interrupted, raise_if_interrupted
-from .campaign_workers import GROUP_SIGNALS, Watchdog
+from .campaign_workers import GROUP_SIGNALS, Watchdog, signals_blocked
 
 PROBE_S = 5.0  # how long an address may take to accept a TCP connection
 CONNECT_S = 5  # then how long Ray may try to reach its GCS there (RAY_gcs_server_port_wait_time_s overrides)
@@ -68,8 +68,12 @@ def _init(address: str | None, workers: int) -> None:
     if address:  # a port that answers but is no Ray GCS: Ray retries once a second, 20 times by default
         os.environ.setdefault("RAY_gcs_server_port_wait_time_s", str(CONNECT_S))
     try:
-        with _stderr_kept_on_success(bool(address)):  # the failed retries' C++ warnings, one a second
+        # Held signals: a local Ray's processes inherit the mask (Ray itself holds SIGINT there), so the
+        # group's SIGTERM or SIGHUP does not kill the raylet under the driver, whose C++ core then exits 1
+        # before Python sees the signal; one that arrives during ray.init reaches our handler after it.
+        with signals_blocked(), _stderr_kept_on_success(bool(address)):
             ray.init(runtime_env=BLAS_ENV, log_to_driver=False, logging_level="ERROR", **kwargs)
+            _restore(handlers)
     except (ConnectionError, ValueError, RuntimeError, TimeoutError) as e:
         first = (str(e).strip().splitlines() or [type(e).__name__])[0]
         raise InputError(f"--address {address}: {first}" if address else f"--backend ray: {first}") from None
@@ -78,8 +82,12 @@ def _init(address: str | None, workers: int) -> None:
             raise Interrupted(signal.SIGTERM) from None
         raise
     finally:
-        for s, h in handlers.items():  # ray.init sets SIGTERM to sys.exit(15)
-            signal.signal(s, h)
+        _restore(handlers)
+
+
+def _restore(handlers: dict) -> None:
+    for s, h in handlers.items():  # ray.init sets SIGTERM to sys.exit(15)
+        signal.signal(s, h)
 
 
 @contextmanager
