@@ -177,7 +177,8 @@ def _cmd_run(args) -> int:
         raise
     if files.removed:
         print("auv-sim: warning: removed " + ", ".join(str(p) for p in files.removed) + " left by an earlier "
-              f"run of {sc.name}: this run did not write them, and a run's files are replaced as a set",
+              f"run of {sc.name}: this run did not write them ({'they failed, see below' if files.failed else 'not asked for'}), "
+              "and a run's files are replaced as a set",
               file=sys.stderr)
     print(f"scenario {sc.name}: {sc.controller['name']} on the {sc.plant['kind']} plant "
           f"({exp.result.meta['coefficients']}), designed on {exp.result.meta['design']}; "
@@ -342,7 +343,7 @@ def _cmd_campaign(args) -> int:
         try:
             path = run_campaign(campaign, out, workers=args.workers, backend=args.backend, address=args.address)
         except (Interrupted, WorkersLost) as e:
-            stored, total = len(Store(out).done()), campaign.episodes * len(campaign.grid_points())
+            stored, total = len(Store(out).done()), campaign.total
             print(f"auv-sim: {e}; {stored} of {total} episodes are stored in {out} and the same command resumes",
                   file=sys.stderr)
             return e.exit_status if isinstance(e, Interrupted) else 1

@@ -2,8 +2,10 @@
 (or the option) and the value, exit status 2, no traceback, and nothing simulated or written."""
 
 import re
+import zipfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from auv_sim.cli import main
@@ -249,10 +251,8 @@ def test_missing_output_folder_is_created(tmp_path, capsys, monkeypatch):
 
 @pytest.mark.parametrize("make, match", [
     (lambda p: p.write_bytes(b"not a weights file at all"), r"is not an auv-sim NN-MRAC weights file"),
-    (lambda p: p.write_bytes(__import__("zipfile").ZipFile(p, "w").close() or p.read_bytes()),
-     r"is not an auv-sim NN-MRAC weights file"),
-    (lambda p: open(p, "wb").write(b"") if False else __import__("numpy").savez(open(p, "wb"), x=[1]),
-     r"is not an auv-sim NN-MRAC weights file .*KeyError"),
+    (lambda p: zipfile.ZipFile(p, "w").close(), r"is not an auv-sim NN-MRAC weights file"),  # an empty zip
+    (lambda p: np.savez(p, x=[1]), r"is not an auv-sim NN-MRAC weights file .*KeyError"),  # an npz, not ours
 ])
 def test_weights_file_that_is_not_ours(tmp_path, capsys, make, match):
     w = tmp_path / "w.npz"

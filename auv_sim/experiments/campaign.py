@@ -51,7 +51,7 @@ from ..common.version import VERSION
 from .scenario import load, merged
 
 CAMPAIGN_DIR = Path(campaigns.__file__).parent  # campaigns/ installs as auv_sim.campaigns (editable or not)
-MAX_EPISODES = 1_000_000        # runs (episodes x grid points) in one store
+MAX_RUNS = 1_000_000        # runs (episodes x grid points) in one store
 MAX_GRID_POINTS = 10_000
 DRAWS_VERSION = 2               # bump when the same spec draws other values (in the store's digest)
 UNBOUNDED_SD = 10.0             # an unbounded normal is validated at mean +- this many sd
@@ -252,8 +252,8 @@ def parse(doc: dict, path: Path | None = None, text: str = "") -> Campaign:
     for key, v, lo in (("episodes", episodes, 1), ("seed", seed, 0)):
         if isinstance(v, bool) or not isinstance(v, int) or v < lo:
             raise CampaignError(f"{where}: [campaign] {key} must be an integer >= {lo}, got {v!r}")
-    if episodes > MAX_EPISODES:
-        raise CampaignError(f"{where}: [campaign] episodes = {episodes} is more than {MAX_EPISODES:,}")
+    if episodes > MAX_RUNS:
+        raise CampaignError(f"{where}: [campaign] episodes = {episodes} is more than {MAX_RUNS:,}")
     duration = head.get("duration_s")
     if duration is not None and (isinstance(duration, bool) or not isinstance(duration, (int, float))
                                  or not math.isfinite(duration) or duration <= 0):
@@ -272,9 +272,9 @@ def parse(doc: dict, path: Path | None = None, text: str = "") -> Campaign:
     points = math.prod(len(v) for v in grid.values())
     if points > MAX_GRID_POINTS:
         raise CampaignError(f"{where}: [grid] has {points:,} grid points, more than the {MAX_GRID_POINTS:,} allowed")
-    if episodes * points > MAX_EPISODES:
+    if episodes * points > MAX_RUNS:
         raise CampaignError(f"{where}: [campaign] episodes = {episodes} x {points:,} grid points = "
-                            f"{episodes * points:,} runs, more than the {MAX_EPISODES:,} allowed")
+                            f"{episodes * points:,} runs, more than the {MAX_RUNS:,} allowed")
     for key, values in grid.items():
         if key in vary:
             raise CampaignError(f"{where}: [grid] {key} is also in [vary]")

@@ -15,6 +15,7 @@ import numpy as np
 from ..common import arguments as arg
 from ..common.errors import InputError
 from ..common.interrupts import deferred_signals, raise_if_interrupted
+from ..vehicle.coefficients import RATED_DEPTH_M
 from ..vehicle.linear import zoh, zoh_response
 from ..vehicle.openloop import step_count
 from ..vehicle.plant import PlantDiverged
@@ -113,7 +114,7 @@ def check_loop_arguments(plant, controller, command, disturbances, envelope, sta
     arg.of_type(where, "command", command, DepthCommand, "a DepthCommand (a scenario's .command)")
     arg.of_type(where, "disturbances", disturbances, Disturbances, "a Disturbances")
     arg.of_type(where, "envelope", envelope, Envelope, "an Envelope")
-    arg.number(where, "start_depth_m", start_depth_m, lo=0.0)
+    arg.number(where, "start_depth_m", start_depth_m, lo=0.0, hi=RATED_DEPTH_M)  # the REMUS 100 rating
     if initial is not None:
         arg.of_type(where, "initial", initial, dict, "a dict of RemusPlant.reset keywords or None")
 

@@ -70,9 +70,7 @@ def build_controller(sc: Scenario, model: linear.LinearModel):
     """The scenario's controller designed on ``model`` and its reference model; setting errors name
     the scenario file."""
     from auv_sim.controllers import make_controller
-    from auv_sim.controllers.reference_model import reference_settings
-
-    from auv_sim.controllers.reference_model import InfeasibleSpecification
+    from auv_sim.controllers.reference_model import InfeasibleSpecification, reference_settings
 
     settings = dict(sc.controller["settings"])
     from_plant = bool(sc.plant["fin_limit_deg"]) and "fin_limit_deg" not in settings

@@ -11,7 +11,6 @@ Without a C compiler the plant falls back to the NumPy backend and says why.
 
 from __future__ import annotations
 
-import contextlib
 import ctypes
 import functools
 import hashlib
@@ -24,6 +23,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
+from ..common.atomic import sync_file, sync_folder
 from ..common.cache import cache_dir
 
 SOURCE = Path(__file__).with_name("remus_native.c")
@@ -128,21 +128,13 @@ def _commit(tmp: Path, out: Path) -> None:
     a reader between the renames sees a mismatch and rebuilds, never a bad library it trusts)."""
     import json
 
-    with open(tmp, "rb") as f:
-        os.fsync(f.fileno())
     rec_tmp = tmp.with_name(tmp.name + ".json")
-    with open(rec_tmp, "w", encoding="utf-8") as f:
-        json.dump(_record(tmp), f)
-        f.flush()
-        os.fsync(f.fileno())
+    rec_tmp.write_text(json.dumps(_record(tmp)), encoding="utf-8")
+    for f in (tmp, rec_tmp):
+        sync_file(f)
     os.replace(tmp, out)
     os.replace(rec_tmp, _record_path(out))
-    with contextlib.suppress(OSError):  # the renames themselves, across a crash
-        fd = os.open(out.parent, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
+    sync_folder(out.parent)
 
 
 @functools.cache
