@@ -20,6 +20,9 @@ from auv_sim.experiments import campaign_run as R
 from auv_sim.experiments import campaign_store as S
 from auv_sim.experiments import campaign_workers as W
 
+# a worker pool needs two usable CPUs: on one, --workers 2 is capped to 1 and runs in-process
+NEEDS_TWO_CPUS = pytest.mark.skipif(W.usable_cpus() < 2, reason="the pool's signal paths need 2 usable CPUs")
+
 linux_only = pytest.mark.skipif(not os.path.isdir("/proc"), reason="reads the process tree from /proc")
 
 SPEC = """[campaign]
@@ -130,6 +133,7 @@ def full(tmp_path_factory):
     return p, rows(folder / "out")
 
 
+@NEEDS_TWO_CPUS
 @linux_only
 @pytest.mark.parametrize("trial", range(4))
 def test_an_interrupt_to_the_group_exits_cleanly_and_the_rerun_completes(tmp_path, full, trial):
@@ -158,6 +162,7 @@ def test_an_interrupt_to_the_group_exits_cleanly_and_the_rerun_completes(tmp_pat
     assert rows(out) == reference
 
 
+@NEEDS_TWO_CPUS
 @linux_only
 @pytest.mark.parametrize("backend", ["local", "ray"])
 def test_workers_die_with_a_sigkilled_parent(tmp_path, backend):
@@ -175,6 +180,7 @@ def test_workers_die_with_a_sigkilled_parent(tmp_path, backend):
     assert not alive(helpers), f"still running after the parent's SIGKILL: {alive(helpers, 0)}"
 
 
+@NEEDS_TWO_CPUS
 @linux_only
 def test_sighup_of_the_parent_stops_the_workers(tmp_path):
     """A closed terminal (SIGHUP to the parent alone): the parent stops as on SIGTERM (129)."""
@@ -188,6 +194,7 @@ def test_sighup_of_the_parent_stops_the_workers(tmp_path):
     assert not alive(helpers)
 
 
+@NEEDS_TWO_CPUS
 @linux_only
 def test_a_worker_killed_from_outside_costs_a_retry_not_the_campaign(tmp_path, full):
     p, reference = full
@@ -244,6 +251,7 @@ def test_bad_ray_addresses_fail_at_once_in_one_line(tmp_path, capsys, address, m
     assert not (tmp_path / "out").exists()
 
 
+@NEEDS_TWO_CPUS
 @linux_only
 def test_sigterm_to_a_ray_campaign_exits_143_cleanly(tmp_path):
     pytest.importorskip("ray", reason="the ray extra is not installed (CI installs it)")
@@ -320,6 +328,7 @@ def test_the_ray_client_address_gives_the_local_rows(tmp_path, full):
     assert rows(tmp_path / "out") == reference
 
 
+@NEEDS_TWO_CPUS
 @linux_only
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_an_interrupt_while_the_workers_start_is_clean_too(tmp_path, signum):

@@ -120,10 +120,12 @@ def _run_pool(campaign: Campaign, chunks: list, store: Store, bar, workers: int,
             _kill_workers(pool)
         return lost
     except BaseException:
-        for f, c in pending.items():
-            if f.done() and not f.cancelled() and f.exception() is None:
-                _store(store, bar, c, f.result())
-        _kill_workers(pool)
+        try:
+            for f, c in pending.items():
+                if f.done() and not f.cancelled() and f.exception() is None:
+                    _store(store, bar, c, f.result())
+        finally:  # a store that fails too (a full disk) must not leave the workers running
+            _kill_workers(pool)
         raise
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
