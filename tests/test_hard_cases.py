@@ -301,3 +301,19 @@ def test_an_open_loop_run_beyond_the_rated_depth_is_refused(tmp_path, capsys):
     assert main(["openloop", "--depth", "1e6", "--out", str(tmp_path / "o.csv")]) == 2
     assert "depth_m = 1e+06 m starts beyond the REMUS 100's rated 100 m" in capsys.readouterr().err
     assert not (tmp_path / "o.csv").exists()
+
+
+def test_a_diverged_linear_plant_refuses_to_step_until_reset():
+    """As the MuJoCo plant: the linear plant does not carry NaN on after PlantDiverged."""
+    from auv_sim.vehicle.linear import from_coefficients
+    from auv_sim.vehicle.linear_plant import LinearPlant
+
+    p = LinearPlant(from_coefficients("prestero-table-9.3"))
+    p.reset()
+    p.x[0] = np.nan
+    with pytest.raises(PlantDiverged, match="non-finite"):
+        p.step(0.0)
+    with pytest.raises(PlantDiverged, match="diverged earlier .*call reset"):
+        p.step(0.0)
+    p.reset(depth_m=1.0)
+    assert p.step(0.0, 10).z == pytest.approx(1.0, abs=0.01)

@@ -59,6 +59,7 @@ class LinearPlant:
     def reset(self, *, u_mps=None, w_mps=0.0, q_rad_s=0.0, x_m=0.0, depth_m=0.0, theta_rad=0.0,
               fin_rad=0.0, phi_rad=0.0) -> VehicleState:
         self._t, self._xpos = 0.0, x_m
+        self._diverged_note = ""  # the PlantDiverged message while the plant waits for a reset
         self.x = np.array([w_mps, q_rad_s, depth_m, theta_rad], dtype=float)
         self.fin.reset(fin_rad)
         return self.state()
@@ -69,6 +70,9 @@ class LinearPlant:
 
     def advance(self, fin_cmd_rad: float, n_steps: int = 1, log: np.ndarray | None = None) -> None:
         """``n_steps`` physics steps; row i of ``log`` (shape (n_steps, LOG_WIDTH)) gets the state after step i."""
+        if self._diverged_note:  # as RemusPlant: a diverged plant does not carry NaN on
+            raise PlantDiverged(f"the plant diverged earlier and was not reset since ({self._diverged_note}); "
+                                "call reset()")
         amp, freq, where, moment = self._sine
         for i in range(n_steps):
             before = self.x.copy()
@@ -84,8 +88,8 @@ class LinearPlant:
             self._t += self._dt
             self._xpos += self.model.U * self._dt
             if not np.isfinite(self.x).all():
-                raise PlantDiverged(f"non-finite state at t = {self._t:.3f} s; last finite state "
-                                    f"[w q z theta] = {before}")
+                self._diverged_note = f"non-finite state at t = {self._t:.3f} s"
+                raise PlantDiverged(f"{self._diverged_note}; last finite state [w q z theta] = {before}")
             if log is not None:
                 self.log_state(log[i])
 
