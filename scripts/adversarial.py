@@ -426,7 +426,8 @@ for _set in ("nosuch", "plant.nosuch=1", "controller.settings.nosuch=1", "contro
 def _help_set(c: Ctx) -> Verdict:
     h = c.r.run(c.r.cli("run", "--help"))
     ex = c.r.run(c.r.cli("--help"))
-    sets = re.findall(r"auv-sim run .*?--set\s+(\S+=\S+)", h.out + ex.out)
+    sets = [x for x in re.findall(r"auv-sim run .*?--set\s+(\S+=\S+)", h.out + ex.out)
+            if "TABLE.KEY" not in x]  # the usage line's placeholder is not an example
     if not sets:
         return "other", "no --set example in --help"
     for s in sets:
@@ -1430,11 +1431,19 @@ API_CASES = [
     ("linear_model(5)", "error", "from auv_sim import linear_model\nlinear_model(5)"),
     ("level_trim('nosuch')", "error", "from auv_sim import level_trim\nlevel_trim('nosuch')"),
     ("FinConfig(limit_rad=-1)", "error", "from auv_sim import FinConfig, RemusPlant\nRemusPlant(fin=FinConfig(limit_rad=-1.0)).step(0.1, 10)"),
-    ("from auv_sim import linear (docs/controllers.md)", "ok", "from auv_sim import linear"),
     ("auv_sim.controllers imports", "ok", "import auv_sim.controllers"),
 ]
 for _name, _expect, _body in API_CASES:
     case("python API", _name)(lambda c, b=_body, e=_expect: api(c.r.py(snippet(b), cwd=c.tmp), e))
+
+
+@case("python API", "docs/controllers.md's first snippet runs (it was 'from auv_sim import linear')")
+def _controllers_doc_snippet(c: Ctx) -> Verdict:
+    text = (c.r.root / "docs/controllers.md").read_text()
+    m = re.search(r"```python\n(.*?)```", text, re.DOTALL)
+    if not m:
+        return "other", "no python block in docs/controllers.md"
+    return api(c.r.py(snippet(m.group(1)), cwd=c.tmp), "ok")
 
 
 # ---- the dm_control suite ----
