@@ -70,8 +70,12 @@ else:  # the closed loop alone, built the way run_scenario builds it (the same i
     from auv_sim.experiments import scenario as S
     from auv_sim.experiments.closed_loop import run_closed_loop
     from auv_sim.experiments.experiment import build_plant, design_model
-    from auv_sim.controllers import make_controller
-    from auv_sim.controllers.reference_model import reference_settings
+    try:
+        from auv_sim.controllers import make_controller
+        from auv_sim.controllers.reference_model import reference_settings
+    except ImportError:  # a tree from before 0.4.0, with its controllers at the top level
+        from controllers import make_controller
+        from controllers.reference_model import reference_settings
     sc = S.load(what)
     model = design_model(sc)
     settings = dict(sc.controller["settings"])
@@ -104,11 +108,13 @@ print(f"{t1 - t0:.4f} {t2 - t1:.4f} {t3 - t2:.4f}")
 '''
 
 
-def probe(tree: str | None, what: str, repeats: int) -> dict:
+def probe(tree: str | None, what: str, repeats: int, python: str | None = None) -> dict:
+    """One timing in a fresh interpreter: this tree's, or ``tree`` run by ``python`` (its own venv, so
+    that an editable install's package mapping is that tree's) or on this interpreter's path."""
     env = dict(os.environ)
-    if tree:
+    if tree and not python:
         env["PYTHONPATH"] = tree
-    out = subprocess.run([sys.executable, "-c", PROBE, what, str(repeats)], env=env, capture_output=True, text=True,
+    out = subprocess.run([python or sys.executable, "-c", PROBE, what, str(repeats)], env=env, capture_output=True, text=True,
                          timeout=1800, cwd=tempfile.gettempdir())  # not the checkout: '' leads sys.path
     if out.returncode != 0:
         raise SystemExit(f"probe {what} ({tree or 'this tree'}) failed:\n{out.stderr[-2000:]}")
@@ -131,6 +137,8 @@ def main() -> None:
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--rounds", type=int, default=3, help="interleaved rounds; medians are reported")
     ap.add_argument("--compare-tree", default=None, help="another checkout to time beside this one")
+    ap.add_argument("--compare-python", default=None,
+                    help="the interpreter of --compare-tree's own venv (needed where the trees map packages differently)")
     args = ap.parse_args()
     import mujoco
 
@@ -139,10 +147,11 @@ def main() -> None:
     loops: dict[str, dict[str, list]] = {label: {c: [] for c in SCENARIOS} for label, _ in trees}
     for _ in range(args.rounds):
         for label, tree in trees:
-            for k, v in probe(tree, "plant", args.repeats).items():
+            python = args.compare_python if tree else None
+            for k, v in probe(tree, "plant", args.repeats, python).items():
                 plant[label].setdefault(k, []).append(v[0])
             for ctrl, name in SCENARIOS.items():
-                loops[label][ctrl].append(probe(tree, name, args.repeats if label == "after" else 2)["loop_ms_per_s"])
+                loops[label][ctrl].append(probe(tree, name, args.repeats, python)["loop_ms_per_s"])
     med = statistics.median
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, Python "
           f"{platform.python_version()}, MuJoCo {mujoco.__version__}; RK4 at 10 ms; medians of {args.rounds} "
