@@ -18,12 +18,19 @@ Robust options (all off unless set): projection bounds, sigma- and
 e-modification, a dead-zone on |y_e|, saturation-aware adaptation ("freeze" stops adaptation
 while the fin saturates; "hedge" is pseudo-control hedging: the reference model is moved by
 B (u_sat - u), so it does not ask for what the fin could not give), and an adaptive bias k_b.
+
+The law is written once, in :func:`_law_step` (and :func:`_rates`): the scalar :class:`MRAC` and the
+vectorised :class:`MRACBatch` both call it, each with its primitives (:class:`_One`, :class:`_Many`:
+products, dot products, clips and per-row selection, no law in them). The scalar's dot products are
+BLAS's, the batch's are summed in a fixed order (controllers.base.rowdot); that is the only
+difference between the two (rounding, below 1e-12 over 60 s).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import operator
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -69,6 +76,182 @@ VARIANTS = {
 }
 
 
+class _One:
+    """The kernel's primitives for one controller: per-row values are floats, vectors (4,) arrays."""
+    mv = staticmethod(np.ndarray.dot)                              # matrix times each row's vector (BLAS)
+    sv = staticmethod(operator.mul)                                # each row's value times its vector
+    div = staticmethod(operator.truediv)                           # each row's vector over its value
+    idle = staticmethod(operator.not_)                             # no row selected: a term can be skipped
+    value = float                                                  # a design constant as a per-row value
+
+    @staticmethod
+    def dot(a, b):                                                 # each row's a . b (BLAS)
+        return float(a.dot(b))
+
+    z = staticmethod(operator.itemgetter(2))                       # each row's z entry
+
+    @staticmethod
+    def minus_z(v, s):                                             # v - [0, 0, s, 0], each row
+        v = v.copy()
+        v[2] -= s
+        return v
+
+    @staticmethod
+    def clip(v, lo, hi):                                           # per-row values within [lo, hi]
+        return min(max(v, lo), hi)
+
+    @staticmethod
+    def pick(mask, a, b):                                          # a where mask, else b (values or vectors)
+        return a if mask else b
+
+    pick_rows = pick
+
+    @staticmethod
+    def keep(mask, new, old):                                      # (K_x, K_u, k_b): new where mask, else old
+        return new if mask else old
+
+    @staticmethod
+    def saturate(k, u):                                            # the fin command within the fin limit
+        return min(max(u, -k.fin_limit_rad), k.fin_limit_rad)
+
+
+class _Many(_One):
+    """The kernel's primitives over a batch: per-row values (n,), vectors (n, 4); sums in a fixed order."""
+    mv = staticmethod(matvec)
+    dot = staticmethod(rowdot)
+
+    @staticmethod
+    def sv(s, v):
+        return s[:, None] * v
+
+    @staticmethod
+    def div(v, s):
+        return v / s[:, None]
+
+    @staticmethod
+    def z(v):
+        return v[:, 2]
+
+    @staticmethod
+    def minus_z(v, s):
+        v = v.copy()
+        v[:, 2] -= s
+        return v
+
+    @staticmethod
+    def clip(v, lo, hi):
+        return np.minimum(np.maximum(v, lo), hi)
+
+    pick = staticmethod(np.where)
+
+    @staticmethod
+    def pick_rows(mask, a, b):
+        return np.where(mask[:, None], a, b)
+
+    @staticmethod
+    def keep(mask, new, old):
+        return np.where(mask[:, None], new[0], old[0]), np.where(mask, new[1], old[1]), np.where(mask, new[2], old[2])
+
+    @staticmethod
+    def idle(mask):
+        return not mask.any()
+
+    value = staticmethod(np.asarray)
+
+    @staticmethod
+    def saturate(k, u):
+        return k.clip(u)  # NaN where u is not finite, for the caller to report
+
+
+def _law_constants(k, ops, box):
+    """The bounds the law clips to, from the design (k.Kx0, k.Ku0 and the gain box, if any)."""
+    st = k.settings
+    k._proportional = bool(np.any(k.alpha_p))  # (a zero alpha_p changes nothing: skip its products)
+    k._deviation = st.regressor == "deviation"
+    k._integral, k._paper, k._freeze = st.law == "integral", st.law == "paper", st.saturation == "freeze"
+    k._hedge_saturation = st.saturation == "hedge"
+    k._ff = st.feedforward if k._deviation else 0.0  # the state form's K_u is bounded by the box instead
+    k._ff_bound = ops.value(k._ff * np.abs(k.Ku0))
+    k._lim = ops.value(k.fin_limit_rad)
+    k._bx = None
+    if st.projection is not None:
+        k._bx = st.projection * np.maximum(np.abs(k.Kx0), 0.01)
+        k._bx_lo, k._bu = -k._bx, ops.value(st.projection * np.maximum(np.abs(k.Ku0), 0.01))
+    k._box = box
+    if box is not None:  # K_u gets K_x[z]'s width: the ideal K_u is -K_x[z]
+        k._box_lo, k._box_u = -box, ops.value(ops.z(box))
+
+
+def _rates(k, ops, phi, um, y_e):
+    """(dK_x/dt, dK_u/dt, dk_b/dt) of the integral law on regressor phi (x, or x - [0, 0, u_m, 0])
+    and um (u_m; in the deviation form 0 without a feed-forward), with the robust terms switched on:
+    normalisation by 1 + normalise (|phi|^2 + um^2), leakage (sigma + e_mod |y_e|) (K - K(0)), the
+    bias not leaked in the deviation form (a constant disturbance needs it to stay)."""
+    st = k.settings
+    dkx = ops.sv(-y_e, ops.mv(k.alpha, phi))
+    dku = -st.beta * y_e * um
+    dkb = -st.bias_gain * y_e
+    if st.normalise:
+        n = 1.0 + st.normalise * (ops.dot(phi, phi) + um * um)
+        dkx, dku, dkb = ops.div(dkx, n), dku / n, dkb / n
+    if st.sigma or st.e_mod:
+        leak = st.sigma + st.e_mod * abs(y_e)
+        dkx = dkx - ops.sv(leak, k.Kx_i)
+        dku = dku - leak * k.Ku_i
+        if not k._deviation:
+            dkb = dkb - leak * k.kb
+    return dkx, dku, dkb
+
+
+def _law_step(k, ops, x, u_m):
+    """One control period of MRAC for ``k`` (an MRAC, or an MRACBatch with ``ops`` = _Many):
+    the output error, the adaptation (integral law, projection, clips), the gains, the command,
+    the reference model's update. Returns (u, u_sat)."""
+    st, T = k.settings, k.period_s
+    y_e = k.y_e = k.loop.output_error(x)
+    adapt = abs(y_e) > st.dead_zone
+    if k._freeze:
+        adapt = ops.pick(k.saturated, False, adapt)
+    if k._deviation:  # u = K_x (x - x_c) + K_u,i u_m + k_b, x_c = [0, 0, u_m, 0] (MRAC._step)
+        phi = ops.minus_z(x, u_m)
+        um = u_m if k._ff else 0.0
+    else:             # u = K_x x + K_u u_m + k_b
+        phi, um = x, u_m
+    if k._integral and not ops.idle(adapt):
+        dkx, dku, dkb = _rates(k, ops, phi, um, y_e)
+        kx_i, ku_i, kb = k.Kx_i + T * dkx, k.Ku_i + T * dku, k.kb + T * dkb
+        if k._ff:
+            ku_i = ops.clip(ku_i, -k._ff_bound, k._ff_bound)
+        if k._bx is not None:   # projection: |K - K(0)| <= projection max(|K(0)|, 0.01), per entry
+            kx_i = np.minimum(np.maximum(kx_i, k._bx_lo), k._bx)
+            if not k._deviation:
+                ku_i = ops.clip(ku_i, -k._bu, k._bu)
+        if k._box is not None:  # bounds = "design": the box of controllers/gain_bounds.py
+            kx_i = np.minimum(np.maximum(kx_i, k._box_lo), k._box)
+            if not k._deviation:
+                ku_i = ops.clip(ku_i, -k._box_u, k._box_u)
+        if k._bx is not None or k._box is not None:
+            kb = ops.clip(kb, -k._lim, k._lim)
+        k.Kx_i, k.Ku_i, k.kb = ops.keep(adapt, (kx_i, ku_i, kb), (k.Kx_i, k.Ku_i, k.kb))
+    kx = k.Kx0 + k.Kx_i
+    ku = k.Ku_i if k._deviation else k.Ku0 + k.Ku_i  # what multiplies u_m
+    if not ops.idle(adapt):  # the proportional terms; law = "paper": the integral gains' too
+        if k._proportional:
+            kx = ops.pick_rows(adapt, kx - ops.sv(y_e, ops.mv(k.alpha_p, phi)), kx)
+        if k._paper:
+            kx = ops.pick_rows(adapt, kx - ops.sv(y_e, ops.mv(k.alpha, phi)), kx)
+        if not k._deviation:
+            ku = ops.pick(adapt, ku - st.beta_p * y_e * u_m, ku)
+            if k._paper:
+                ku = ops.pick(adapt, ku - st.beta * y_e * u_m, ku)
+    k.kx, k.ku = kx, (-ops.z(kx) + k.Ku_i if k._deviation else ku)  # (K_u = -K_x[z] + K_u,i: telemetry)
+    u = ops.dot(kx, phi) + ku * u_m + k.kb
+    u_sat = ops.saturate(k, u)
+    k.saturated = u_sat != u
+    k.loop.advance(u_m, u, u_sat, hedge_saturation=k._hedge_saturation, hedge_lag=st.actuator_hedge)
+    return u, u_sat
+
+
 class MRAC(Controller):
     name = "mrac"
     Settings = MRACSettings
@@ -98,7 +281,6 @@ class MRAC(Controller):
                                   self.fin_limit_rad, self.period_s, st.actuator_tau_s)
         self.ref, self.P, self.Kx0, self.Ku0 = self.loop.ref, self.loop.P, self.loop.Kx0, self.loop.Ku0
         self.gain_box = None
-        self._proportional = bool(np.any(self.alpha_p))  # (a zero alpha_p changes nothing: skip its products)
         if st.bounds == "design":
             check_nonnegative(self.name, bounds_decay_per_s=st.bounds_decay_per_s)
             from .gain_bounds import design_box
@@ -107,7 +289,7 @@ class MRAC(Controller):
                 self.gain_box = design_box(model.A, model.B[:, 0], self.Kx0, st.actuator_tau_s, st.bounds_decay_per_s)
             except ValueError as e:
                 raise SettingsError(f"{self.name}: bounds = \"design\": {e}") from None
-            self._box_lo = -self.gain_box
+        _law_constants(self, _One, self.gain_box)
         self.reset()
 
     def reset(self) -> None:
@@ -117,7 +299,7 @@ class MRAC(Controller):
         self.kb = 0.0
         self.y_e = 0.0
         self.saturated = False
-        self._last = (self.Kx0.copy(), self.Ku0)
+        self.kx, self.ku = self.Kx0.copy(), self.Ku0
 
     # -- the laws, also used by the Lyapunov test -------------------------------------------
     def output_error(self, x: np.ndarray, x_m: np.ndarray) -> float:
@@ -125,20 +307,13 @@ class MRAC(Controller):
         return self.loop.output_error(x, x_m)
 
     def adaptation_rates(self, x: np.ndarray, u_m: float, y_e: float):
-        """(dK_x/dt, dK_u/dt, dk_b/dt) of the integral law, with the robust terms that are switched on."""
-        st = self.settings
-        dkx = -y_e * (self.alpha @ x)
-        dku = -st.beta * y_e * u_m
-        dkb = -st.bias_gain * y_e
-        if st.normalise:
-            n = 1.0 + st.normalise * (float(x @ x) + u_m * u_m)
-            dkx, dku, dkb = dkx / n, dku / n, dkb / n
-        leak = st.sigma + st.e_mod * abs(y_e)
-        if leak:
-            dkx = dkx - leak * self.Kx_i
-            dku = dku - leak * self.Ku_i
-            dkb = dkb - leak * self.kb
-        return dkx, dku, dkb
+        """(dK_x/dt, dK_u/dt, dk_b/dt) of the integral law at the present gains, with the robust terms
+        that are switched on (:func:`_rates`, on this controller's regressor)."""
+        if self._deviation:
+            x = x.copy()
+            x[2] -= u_m
+            u_m = u_m if self._ff else 0.0
+        return _rates(self, _One, x, u_m, y_e)
 
     def lyapunov(self, x, x_m, kx, ku, kx_star, ku_star) -> float:
         """V = e^T P e + (K_x - K_x*) alpha^-1 (K_x - K_x*)^T + (K_u - K_u*)^2 / beta."""
@@ -149,99 +324,25 @@ class MRAC(Controller):
 
     # -- stepping -----------------------------------------------------------------------------
     def _step(self, t_s, x, depth_cmd_m):
-        st, T = self.settings, self.period_s
-        u_m = depth_cmd_m
-        y_e = self.y_e = self.loop.output_error(x)
-        if st.regressor == "deviation":
-            return self._step_deviation(x, u_m, y_e)
-        adapt = abs(y_e) > st.dead_zone and not (st.saturation == "freeze" and self.saturated)
-        if st.law == "integral" and adapt:
-            dkx, dku, dkb = self.adaptation_rates(x, u_m, y_e)
-            self.Kx_i = self.Kx_i + T * dkx
-            self.Ku_i += T * dku
-            self.kb += T * dkb
-            if st.projection is not None:
-                bx = st.projection * np.maximum(np.abs(self.Kx0), 0.01)
-                bu = st.projection * max(abs(self.Ku0), 0.01)
-                self.Kx_i = np.clip(self.Kx_i, -bx, bx)
-                self.Ku_i = min(max(self.Ku_i, -bu), bu)
-                self.kb = min(max(self.kb, -self.fin_limit_rad), self.fin_limit_rad)
-            if self.gain_box is not None:  # K_u gets K_x[z]'s width: the ideal K_u is -K_x[z]
-                self.Kx_i = np.clip(self.Kx_i, -self.gain_box, self.gain_box)
-                self.Ku_i = min(max(self.Ku_i, -self.gain_box[2]), self.gain_box[2])
-                self.kb = min(max(self.kb, -self.fin_limit_rad), self.fin_limit_rad)
-        kx = self.Kx0 + self.Kx_i
-        ku = self.Ku0 + self.Ku_i
-        if adapt:
-            kx = kx - y_e * (self.alpha_p @ x)
-            ku = ku - st.beta_p * y_e * u_m
-            if st.law == "paper":
-                kx = kx - y_e * (self.alpha @ x)
-                ku = ku - st.beta * y_e * u_m
-        self._last = (kx, ku)
-        u = float(kx @ x + ku * u_m + self.kb)
-        u_sat = min(max(u, -self.fin_limit_rad), self.fin_limit_rad)
-        self.saturated = u_sat != u
-        self.loop.advance(u_m, u, u_sat, hedge_saturation=st.saturation == "hedge", hedge_lag=st.actuator_hedge)
-        return u
-
-    def _step_deviation(self, x, u_m, y_e):
-        """u = K_x (x - x_c) + k_b with x_c = [0, 0, u_m, 0], the equilibrium the command asks for:
-        the regressor vanishes there, so nothing adapts once the vehicle holds the command (the
-        state form's K_x[2] and K_u are driven apart by z ~ u_m, a direction no plant of the family
-        needs: z is a pure integrator, so K_x[2] + K_u = 0 for all of them)."""
-        st, T = self.settings, self.period_s
-        phi = x.copy()
-        phi[2] -= u_m
-        adapt = abs(y_e) > st.dead_zone and not (st.saturation == "freeze" and self.saturated)
-        if st.law == "integral" and adapt:
-            dkx = -y_e * (self.alpha @ phi)
-            dkb = -st.bias_gain * y_e
-            ff = st.feedforward
-            dku = -st.beta * y_e * u_m if ff else 0.0
-            if st.normalise:
-                n = 1.0 + st.normalise * (float(phi @ phi) + (u_m * u_m if ff else 0.0))
-                dkx, dkb, dku = dkx / n, dkb / n, dku / n
-            leak = st.sigma + st.e_mod * abs(y_e)
-            if leak:  # the bias is not leaked: a constant disturbance needs it to stay
-                dkx = dkx - leak * self.Kx_i
-                dku = dku - leak * self.Ku_i
-            self.Kx_i = self.Kx_i + T * dkx
-            self.kb += T * dkb
-            self.Ku_i += T * dku
-            if ff:
-                self.Ku_i = min(max(self.Ku_i, -ff * abs(self.Ku0)), ff * abs(self.Ku0))
-            if st.projection is not None:
-                bx = st.projection * np.maximum(np.abs(self.Kx0), 0.01)
-                self.Kx_i = np.clip(self.Kx_i, -bx, bx)
-                self.kb = min(max(self.kb, -self.fin_limit_rad), self.fin_limit_rad)
-            if self.gain_box is not None:
-                self.Kx_i = np.minimum(np.maximum(self.Kx_i, self._box_lo), self.gain_box)
-                self.kb = min(max(self.kb, -self.fin_limit_rad), self.fin_limit_rad)
-        kx = self.Kx0 + self.Kx_i
-        if adapt and self._proportional:
-            kx = kx - y_e * (self.alpha_p @ phi)
-            if st.law == "paper":
-                kx = kx - y_e * (self.alpha @ phi)
-        self._last = (kx, -float(kx[2]) + self.Ku_i)
-        u = float(kx @ phi + self.Ku_i * u_m + self.kb)
-        u_sat = min(max(u, -self.fin_limit_rad), self.fin_limit_rad)
-        self.saturated = u_sat != u
-        self.loop.advance(u_m, u, u_sat, hedge_saturation=st.saturation == "hedge", hedge_lag=st.actuator_hedge)
-        return u
+        """:func:`_law_step`. The deviation form (the bounded default) is u = K_x (x - x_c) + k_b with
+        x_c = [0, 0, u_m, 0], the equilibrium the command asks for: the regressor vanishes there, so
+        nothing adapts once the vehicle holds the command (the state form's K_x[2] and K_u are driven
+        apart by z ~ u_m, a direction no plant of the family needs: z is a pure integrator, so
+        K_x[2] + K_u = 0 for all of them)."""
+        return _law_step(self, _One, x, depth_cmd_m)[0]
 
     def reference_depth(self) -> float:
         return self.loop.z_m
 
     def telemetry(self) -> dict[str, float]:
-        kx, ku = self._last
+        kx = self.kx
         dk = kx - self.Kx0
         return {"y_e": self.y_e, "gain_change_norm": math.sqrt(dk @ dk),
-                "K_u": float(ku), "bias_rad": self.kb, "K_w": float(kx[0]), "K_q": float(kx[1]),
+                "K_u": float(self.ku), "bias_rad": self.kb, "K_w": float(kx[0]), "K_q": float(kx[1]),
                 "K_z": float(kx[2]), "K_theta": float(kx[3])}
 
     def frozen_feedback(self):
-        return np.array(self._last[0], dtype=float), 0.0
+        return np.array(self.kx, dtype=float), 0.0
 
     @classmethod
     def batch(cls, controllers):
@@ -249,18 +350,16 @@ class MRAC(Controller):
 
 
 class MRACBatch(ControllerBatch):
-    """:meth:`MRAC._step` over a batch (each controller its own design), every option included."""
+    """:func:`_law_step` over a batch (each controller its own design), every option included."""
 
     def __init__(self, controllers):
         super().__init__(controllers)
-        self.st = st = controllers[0].settings
+        self.settings = controllers[0].settings
+        self.fin_limit_rad = self.lim
         self.loop = ReferenceLoopBatch([c.loop for c in controllers])
         self.alpha, self.alpha_p = self.stack("alpha"), self.stack("alpha_p")
         self.Kx0, self.Ku0 = self.stack("Kx0"), self.stack("Ku0")
-        if st.projection is not None:
-            self.bx = st.projection * np.maximum(np.abs(self.Kx0), 0.01)
-            self.bu = st.projection * np.maximum(np.abs(self.Ku0), 0.01)
-        self.box = self.stack("gain_box") if controllers[0].gain_box is not None else None
+        _law_constants(self, _Many, self.stack("gain_box") if controllers[0].gain_box is not None else None)
         self.reset()
 
     def reset(self):
@@ -273,90 +372,7 @@ class MRACBatch(ControllerBatch):
         self.kx, self.ku = self.Kx0.copy(), self.Ku0.copy()
 
     def control(self, t_s, x, depth_cmd_m):
-        st, T, u_m = self.st, self.period_s, depth_cmd_m
-        y_e = self.y_e = self.loop.output_error(x)
-        adapt = np.abs(y_e) > st.dead_zone
-        if st.saturation == "freeze":
-            adapt &= ~self.saturated
-        if st.regressor == "deviation":
-            return self._control_deviation(x, u_m, y_e, adapt)
-        if st.law == "integral":
-            dkx = -y_e[:, None] * matvec(self.alpha, x)
-            dku = -st.beta * y_e * u_m
-            dkb = -st.bias_gain * y_e
-            if st.normalise:
-                n = 1.0 + st.normalise * (rowdot(x, x) + u_m * u_m)
-                dkx, dku, dkb = dkx / n[:, None], dku / n, dkb / n
-            leak = st.sigma + st.e_mod * np.abs(y_e)
-            dkx = dkx - leak[:, None] * self.Kx_i
-            dku = dku - leak * self.Ku_i
-            dkb = dkb - leak * self.kb
-            kx_i, ku_i, kb = self.Kx_i + T * dkx, self.Ku_i + T * dku, self.kb + T * dkb
-            if st.projection is not None:
-                kx_i = np.clip(kx_i, -self.bx, self.bx)
-                ku_i = np.minimum(np.maximum(ku_i, -self.bu), self.bu)
-                kb = np.minimum(np.maximum(kb, -self.lim), self.lim)
-            if self.box is not None:
-                kx_i = np.clip(kx_i, -self.box, self.box)
-                ku_i = np.minimum(np.maximum(ku_i, -self.box[:, 2]), self.box[:, 2])
-                kb = np.minimum(np.maximum(kb, -self.lim), self.lim)
-            self.Kx_i = np.where(adapt[:, None], kx_i, self.Kx_i)
-            self.Ku_i = np.where(adapt, ku_i, self.Ku_i)
-            self.kb = np.where(adapt, kb, self.kb)
-        kx = self.Kx0 + self.Kx_i
-        ku = self.Ku0 + self.Ku_i
-        a = adapt[:, None]
-        kx = np.where(a, kx - y_e[:, None] * matvec(self.alpha_p, x), kx)
-        ku = np.where(adapt, ku - st.beta_p * y_e * u_m, ku)
-        if st.law == "paper":
-            kx = np.where(a, kx - y_e[:, None] * matvec(self.alpha, x), kx)
-            ku = np.where(adapt, ku - st.beta * y_e * u_m, ku)
-        self.kx, self.ku = kx, ku
-        u = rowdot(kx, x) + ku * u_m + self.kb
-        u_sat = self.clip(u)
-        self.saturated = u_sat != u
-        self.loop.advance(u_m, u, u_sat, hedge_saturation=st.saturation == "hedge", hedge_lag=st.actuator_hedge)
-        return u_sat
-
-    def _control_deviation(self, x, u_m, y_e, adapt):
-        """:meth:`MRAC._step_deviation` over the batch."""
-        st, T = self.st, self.period_s
-        phi = x.copy()
-        phi[:, 2] -= u_m
-        ff = st.feedforward
-        if st.law == "integral":
-            dkx = -y_e[:, None] * matvec(self.alpha, phi)
-            dkb = -st.bias_gain * y_e
-            dku = -st.beta * y_e * u_m if ff else np.zeros(self.n)
-            if st.normalise:
-                n = 1.0 + st.normalise * (rowdot(phi, phi) + (u_m * u_m if ff else 0.0))
-                dkx, dkb, dku = dkx / n[:, None], dkb / n, dku / n
-            leak = st.sigma + st.e_mod * np.abs(y_e)
-            dkx = dkx - leak[:, None] * self.Kx_i
-            dku = dku - leak * self.Ku_i
-            kx_i, kb, ku_i = self.Kx_i + T * dkx, self.kb + T * dkb, self.Ku_i + T * dku
-            if ff:
-                ku_i = np.minimum(np.maximum(ku_i, -ff * np.abs(self.Ku0)), ff * np.abs(self.Ku0))
-            if st.projection is not None:
-                kx_i = np.clip(kx_i, -self.bx, self.bx)
-                kb = np.minimum(np.maximum(kb, -self.lim), self.lim)
-            if self.box is not None:
-                kx_i = np.clip(kx_i, -self.box, self.box)
-                kb = np.minimum(np.maximum(kb, -self.lim), self.lim)
-            self.Kx_i = np.where(adapt[:, None], kx_i, self.Kx_i)
-            self.kb = np.where(adapt, kb, self.kb)
-            self.Ku_i = np.where(adapt, ku_i, self.Ku_i)
-        kx = self.Kx0 + self.Kx_i
-        a = adapt[:, None]
-        kx = np.where(a, kx - y_e[:, None] * matvec(self.alpha_p, phi), kx)
-        if st.law == "paper":
-            kx = np.where(a, kx - y_e[:, None] * matvec(self.alpha, phi), kx)
-        self.kx, self.ku = kx, -kx[:, 2] + self.Ku_i
-        u = rowdot(kx, phi) + self.Ku_i * u_m + self.kb
-        u_sat = self.clip(u)
-        self.saturated = u_sat != u
-        self.loop.advance(u_m, u, u_sat, hedge_saturation=st.saturation == "hedge", hedge_lag=st.actuator_hedge)
-        return u_sat
+        return _law_step(self, _Many, x, depth_cmd_m)[1]
 
     def reference_depth(self):
         return self.loop.z_m
