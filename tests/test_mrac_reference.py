@@ -1,0 +1,198 @@
+"""MRAC against an independent reference: a plain Python loop over the published law
+(docs/controllers.md, "Hyperstability MRAC" and "Drift"; the module docstring of controllers/mrac.py),
+on the linear plant at +30 % hydrodynamics, 20 s, one settings case at a time.
+
+The reference takes only the design from the controller (P, K(0), A_m, B_m, the gain box, the fin
+limit); it samples the reference model and the hedge itself (scipy's expm) and steps the law in
+floats and lists, never through controllers/mrac.py's kernel. Both see the same measured states
+(those of the plant the controller under test drives), so a difference is the law's, not the plant's.
+Checked by hand when this test was written: with the integral law's sign flipped in the reference
+(dK_x/dt = +y_e alpha phi) every case with an integral law fails (by 0.02 to 1.8); with the
+proportional terms' sign flipped, the three cases that have them (law = "paper" twice, alpha_p)
+fail (by 0.7 to 2.3); 0.4.0's scalar MRAC fails "bounded, paper law" by 0.19 (its deviation form
+skipped the paper term unless alpha_p was nonzero)."""
+
+import numpy as np
+import pytest
+from scipy.linalg import expm
+
+from auv_sim.controllers import make_controller
+from auv_sim.vehicle import linear
+from auv_sim.vehicle.linear_plant import LinearPlant
+
+DESIGN = linear.from_coefficients("prestero-table-9.3")
+PLANT = linear.from_coefficients("prestero-table-9.3", scale={"hydrodynamic": 1.3})
+TOL = 1e-12
+
+CASES = {
+    "bounded (default)": {},
+    "bounded, bias, hedge": {"bias_gain": 0.5, "saturation": "hedge"},
+    "bounded, projection, e-mod": {"projection": 0.3, "e_mod": 0.5},
+    "bounded, paper law": {"law": "paper", "alpha": 0.5, "beta": 0.5},
+    "bounded, freeze at 3 deg": {"saturation": "freeze", "fin_limit_deg": 3.0},
+    "landau": {"variant": "landau", "bias_gain": 0.2, "saturation": "hedge"},
+    # The proportional terms (law = "paper" is proportional only) with the lag hedge amplify rounding:
+    # u moves x_m through the hedge within the sample, and a 1e-15 change of one measurement grows
+    # to 7e-11 in 3 s in the reference itself. Those cases run without the lag hedge.
+    "landau, paper law": {"variant": "landau", "law": "paper", "alpha": 0.5, "beta": 0.5, "actuator_hedge": False},
+    "landau, proportional, projection": {"variant": "landau", "alpha_p": 1.0, "beta_p": 0.5, "projection": 0.5,
+                                         "actuator_hedge": False},
+    "landau, normalised, box, dead zone": {"variant": "landau", "normalise": 1.0, "bounds": "design",
+                                           "sigma": 0.2, "dead_zone": 0.002},
+    "no lag hedge": {"actuator_hedge": False, "bias_gain": 0.2},
+}
+
+
+def clip(v, lo, hi):
+    return min(max(v, lo), hi)
+
+
+class Reference:
+    """The law as published, one controller, in floats."""
+
+    def __init__(self, c):
+        st = c.settings
+        self.st, self.T, self.lim = st, c.period_s, c.fin_limit_rad
+        b = [float(v) for v in c.model.B[:, 0]]
+        P = c.P.tolist()
+        self.bp = [sum(b[i] * P[i][j] for i in range(4)) for j in range(4)]  # y_e = B^T P e
+        self.alpha, self.alpha_p = c.alpha.tolist(), c.alpha_p.tolist()
+        self.kx0, self.ku0 = [float(v) for v in c.Kx0], float(c.Ku0)
+        self.box = None if c.gain_box is None else [float(v) for v in c.gain_box]
+        am, bm, T = c.ref.Am, c.ref.Bm[:, 0], self.T
+
+        def sampled(col, corner=0.0):  # e^{[A_m col; 0 corner] T}: (A_d, its last column, corner)
+            big = np.zeros((5, 5))
+            big[:4, :4], big[:4, 4], big[4, 4] = am, col, corner
+            e = expm(big * T)
+            return e[:4, :4].tolist(), e[:4, 4].tolist(), float(e[4, 4])
+
+        self.ad, self.gm, _ = sampled(bm)        # x_m+ = A_d x_m + g_m u_m
+        _, self.gb, _ = sampled(c.model.B[:, 0])  # saturation hedge: the fin not delivered over a sample
+        tau = st.actuator_tau_s                   # lag hedge: int e^{A_m (T - s)} B e^{-s/tau} ds, e^{-T/tau}
+        _, self.glag, self.decay = sampled(c.model.B[:, 0], -1.0 / tau) if tau > 0 else (None, [0.0] * 4, 0.0)
+        self.xm, self.fin, self.saturated = [0.0] * 4, 0.0, False
+        self.kxi, self.kui, self.kb = [0.0] * 4, 0.0, 0.0
+
+    @staticmethod
+    def mv(m, v):
+        return [sum(m[i][j] * v[j] for j in range(4)) for i in range(4)]
+
+    def step(self, x, um):
+        st, T, lim = self.st, self.T, self.lim
+        x = [float(v) for v in x]
+        y = sum(self.bp[i] * (x[i] - self.xm[i]) for i in range(4))
+        adapt = abs(y) > st.dead_zone and not (st.saturation == "freeze" and self.saturated)
+        deviation = st.regressor == "deviation"
+        ff = st.feedforward if deviation else 0.0
+        # regressor: x, or the deviation from the commanded equilibrium [0, 0, u_m, 0]; K_u's: u_m
+        # (in the deviation form only with a feed-forward)
+        phi = [x[0], x[1], x[2] - um, x[3]] if deviation else x
+        r = (um if ff else 0.0) if deviation else um
+        if st.law == "integral" and adapt:
+            a_phi = self.mv(self.alpha, phi)
+            dkx = [-y * a_phi[i] for i in range(4)]   # dK_x/dt = -y_e phi^T alpha
+            dku = -st.beta * y * r                    # dK_u/dt = -beta y_e u_m
+            dkb = -st.bias_gain * y                   # dk_b/dt = -gamma_b y_e
+            if st.normalise:                          # / (1 + normalise |(phi, r)|^2)
+                n = 1.0 + st.normalise * (sum(p * p for p in phi) + r * r)
+                dkx, dku, dkb = [d / n for d in dkx], dku / n, dkb / n
+            leak = st.sigma + st.e_mod * abs(y)       # sigma- and e-modification towards K(0)
+            dkx = [dkx[i] - leak * self.kxi[i] for i in range(4)]
+            dku -= leak * self.kui
+            if not deviation:                         # the bounded law keeps its bias
+                dkb -= leak * self.kb
+            self.kxi = [self.kxi[i] + T * dkx[i] for i in range(4)]
+            self.kui += T * dku
+            self.kb += T * dkb
+            if ff:                                    # |K_u,i| <= feedforward |K_u(0)|
+                self.kui = clip(self.kui, -ff * abs(self.ku0), ff * abs(self.ku0))
+            if st.projection is not None:             # |K - K(0)| <= projection max(|K(0)|, 0.01)
+                bx = [st.projection * max(abs(k), 0.01) for k in self.kx0]
+                self.kxi = [clip(self.kxi[i], -bx[i], bx[i]) for i in range(4)]
+                if not deviation:
+                    bu = st.projection * max(abs(self.ku0), 0.01)
+                    self.kui = clip(self.kui, -bu, bu)
+                self.kb = clip(self.kb, -lim, lim)
+            if self.box is not None:                  # the design's box; K_u gets K_x[z]'s width
+                self.kxi = [clip(self.kxi[i], -self.box[i], self.box[i]) for i in range(4)]
+                if not deviation:
+                    self.kui = clip(self.kui, -self.box[2], self.box[2])
+                self.kb = clip(self.kb, -lim, lim)
+        kx = [self.kx0[i] + self.kxi[i] for i in range(4)]
+        ku = self.kui if deviation else self.ku0 + self.kui
+        if adapt:                                     # proportional terms; "paper": alpha, beta are those
+            for gain in [self.alpha_p] + ([self.alpha] if st.law == "paper" else []):
+                g_phi = self.mv(gain, phi)
+                kx = [kx[i] - y * g_phi[i] for i in range(4)]
+            if not deviation:
+                ku -= st.beta_p * y * um
+                if st.law == "paper":
+                    ku -= st.beta * y * um
+        u = sum(kx[i] * phi[i] for i in range(4)) + ku * um + self.kb
+        u_sat = clip(u, -lim, lim)
+        self.saturated = u_sat != u
+        z_m = self.xm[2]
+        xm = [sum(self.ad[i][j] * self.xm[j] for j in range(4)) + self.gm[i] * um for i in range(4)]
+        if st.saturation == "hedge" and u_sat != u:   # the reference model moved by B (u_sat - u)
+            xm = [xm[i] + self.gb[i] * (u_sat - u) for i in range(4)]
+        if st.actuator_hedge:                         # and by what the lagging fin did not deliver
+            xm = [xm[i] + self.glag[i] * (self.fin - u_sat) for i in range(4)]
+            self.fin = u_sat + (self.fin - u_sat) * self.decay
+        self.xm = xm
+        k_u = -kx[2] + self.kui if deviation else ku
+        return u_sat, kx + [k_u, self.kb, z_m]
+
+
+def command(t):
+    return 2.0 if t < 10.0 else 4.0
+
+
+NAMES = ("K_w", "K_q", "K_z", "K_theta", "K_u", "bias_rad")
+
+
+def worst_difference(settings, batched, scales=(1.0,), duration_s=20.0):
+    """Largest difference over the run between MRAC (each designed on the model at a hydrodynamic
+    scale; one at a time, or as one MRACBatch) and its reference: the fin command, the gains K_x,
+    K_u, the bias and the reference depth. Also returns how far the gains moved from K(0)."""
+    designs = [linear.from_coefficients("prestero-table-9.3", scale={"hydrodynamic": s}) for s in scales]
+    ctrls = [make_controller("mrac", d, settings) for d in designs]
+    batch = type(ctrls[0]).batch(ctrls) if batched else None
+    if batch is not None:
+        batch.reset()
+    refs = [Reference(c) for c in ctrls]
+    plants = [LinearPlant(PLANT) for _ in ctrls]
+    n_sub = round(ctrls[0].period_s / plants[0].timestep_s)
+    worst = moved = 0.0
+    for k in range(int(round(duration_s / ctrls[0].period_s))):
+        t, um = k * ctrls[0].period_s, command(k * ctrls[0].period_s)
+        xs = np.array([p.x for p in plants])
+        if batch is not None:
+            us = batch.control(t, xs, np.full(len(ctrls), um))
+            tele, z_m = batch.telemetry(), batch.reference_depth()
+            got = [[us[i]] + [tele[n][i] for n in NAMES] + [z_m[i]] for i in range(len(ctrls))]
+        else:
+            got = []
+            for c, x in zip(ctrls, xs):
+                u = c.control(t, x, um)
+                tele = c.telemetry()
+                got.append([u] + [tele[n] for n in NAMES] + [c.reference_depth()])
+        for g, ref, x, plant, c in zip(got, refs, xs, plants, ctrls):
+            u_r, signals = ref.step(x, um)
+            want = [u_r] + signals
+            worst = max(worst, max(abs(a - b) for a, b in zip(g, want)))
+            moved = max(moved, max(abs(a - b) for a, b in zip(want[1:5], c.Kx0)), abs(want[5] - c.Ku0))
+            plant.step(g[0], n_sub)
+    return worst, moved
+
+
+@pytest.mark.parametrize("case", sorted(CASES))
+def test_mrac_follows_the_published_law(case):
+    """One at a time (the design model) and as a batch of three designs (hydrodynamics x0.8, x1, x1.2),
+    each on the plant at x1.3: within 1e-12 of the reference over 20 s, with gains that really moved."""
+    settings = CASES[case]
+    for batched, scales in ((False, (1.0,)), (True, (0.8, 1.0, 1.2))):
+        worst, moved = worst_difference(settings, batched, scales)
+        print(f"{case}, {'batch' if batched else 'alone'}: worst difference {worst:.1e}, gains moved {moved:.3f}")
+        assert worst <= TOL, (case, batched, worst)
+        assert moved > 1e-3, (case, batched, moved)  # the law was exercised
