@@ -9,8 +9,8 @@ floats and lists, never through controllers/mrac.py's kernel. Both see the same 
 Checked by hand when this test was written: with the integral law's sign flipped in the reference
 (dK_x/dt = +y_e alpha phi) every case with an integral law fails (by 0.02 to 1.8); with the
 proportional terms' sign flipped, the three cases that have them (law = "paper" twice, alpha_p)
-fail (by 0.7 to 2.3); 0.4.0's scalar MRAC fails "bounded, paper law" by 0.19 (its deviation form
-skipped the paper term unless alpha_p was nonzero)."""
+fail (by 0.7 to 2.3). The scalar MRAC from before the law was merged fails "bounded, paper law"
+by 0.19: its deviation form skipped the paper term unless alpha_p was nonzero."""
 
 import numpy as np
 import pytest
