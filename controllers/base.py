@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import operator
 from abc import ABC, abstractmethod
 from typing import Any, ClassVar, Mapping
 
@@ -267,3 +268,61 @@ def rowdot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def matvec(m: np.ndarray, v: np.ndarray) -> np.ndarray:
     """m[..., r, c] @ v[..., c] per batch row, as :func:`rowdot` (fixed order)."""
     return rowdot(m, v[..., None, :])
+
+
+# -- primitives for a law written once --------------------------------------------------------
+# A law that serves one controller and a batch is one function ``law(k, ops, ...)``: ``k`` is the
+# controller or its batch (the same attribute names, floats or (n,) arrays), ``ops`` one of these
+# two. The arithmetic operators, abs() and the comparisons are the law's own and mean the same on
+# floats and arrays; ``&`` and ``|`` join conditions in both. Nothing of any law is in them.
+
+class One:
+    """One controller: a state is a float64 4-vector, per-row values are Python floats."""
+
+    @staticmethod
+    def columns(x):                       # a state's entries, as floats
+        return x.tolist()
+
+    @staticmethod
+    def clip(v, lo, hi):
+        return min(max(v, lo), hi)
+
+    @staticmethod
+    def pick(mask, a, b):                 # a where mask, else b
+        return a if mask else b
+
+    @staticmethod
+    def same_sign(a, b):                  # np.sign(a) == np.sign(b), but NaN counts as 0
+        return (a > 0) - (a < 0) == (b > 0) - (b < 0)
+
+    @staticmethod
+    def entry(v, i):                      # each row's i-th entry of a vector
+        return float(v[i])
+
+    scale = staticmethod(operator.mul)    # each row's vector times its value
+
+
+class Many:
+    """A batch: states (n, 4), per-row values (n,) arrays, vectors (n, m)."""
+
+    @staticmethod
+    def columns(x):                       # each column, (n,)
+        return x.T
+
+    @staticmethod
+    def clip(v, lo, hi):
+        return np.minimum(np.maximum(v, lo), hi)
+
+    pick = staticmethod(np.where)
+
+    @staticmethod
+    def same_sign(a, b):
+        return np.sign(a) == np.sign(b)
+
+    @staticmethod
+    def entry(v, i):
+        return v[:, i].copy()
+
+    @staticmethod
+    def scale(v, s):
+        return v * s[:, None]

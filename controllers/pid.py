@@ -7,6 +7,11 @@ and the inner loop is placed at (zeta_pitch, omega_pitch); the outer loop crosse
 omega_depth, kp = omega_depth / U, ki = kp omega_depth / 4. Anti-windup: the integrator stops while
 the pitch command or the fin saturates and the error would drive it further, and outside a
 zone of |e| < integral_zone_m (so a large step does not wind it up).
+
+The law is written once, in :func:`_law_step`: :class:`CascadePID` and the vectorised
+:class:`PIDBatch` both call it, with the primitives of controllers.base (``One``, ``Many``: clips
+and per-row choice, no law in them). The two paths do the same operations in the same order, so
+they agree bit for bit.
 """
 
 from __future__ import annotations
@@ -16,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .base import Controller, ControllerBatch, DEFAULT_RATE_HZ, check_positive
+from .base import Controller, ControllerBatch, DEFAULT_RATE_HZ, Many, One, check_positive
 
 
 @dataclass
@@ -29,6 +34,33 @@ class PIDSettings:
     theta_max_deg: float = 25.0
     integral: bool = True
     integral_zone_m: float = 0.5    # integrate only while |depth error| < this (limits step overshoot)
+
+
+def _law_constants(k):
+    """What the law needs beyond the gains: -theta_max, and whether it integrates (k_i = 0 exactly
+    where ``integral = false``, a setting a batch shares)."""
+    k._theta_lo = -k.theta_max
+    k._integrating = bool(np.all(k.ki != 0))
+    k._zone = k.settings.integral_zone_m
+
+
+def _law_step(k, ops, x, depth_cmd_m):
+    """One control period of the cascade for ``k`` (a CascadePID with ``ops`` = One, or a PIDBatch
+    with Many): the pitch command, the fin command (unsaturated, returned) and the conditional
+    integration of the depth error."""
+    _, q, z, theta = ops.columns(x)
+    e = depth_cmd_m - z
+    raw = -(k.kp * e + k.ki * k.integral)
+    theta_c = ops.clip(raw, k._theta_lo, k.theta_max)
+    u = k.k_theta * (theta - theta_c) + k.k_q * q
+    if k._integrating:
+        # hold the integrator outside |e| < zone, and while the pitch command or the fin saturates
+        # if the error would grow it
+        saturated = (theta_c != raw) | (abs(u) >= k.fin_limit_rad)
+        hold = (abs(e) >= k._zone) | (saturated & (e * k.integral > 0))
+        k.integral = ops.pick(hold, k.integral, k.integral + e * k.period_s)
+    k.theta_cmd = theta_c
+    return u
 
 
 class CascadePID(Controller):
@@ -46,11 +78,12 @@ class CascadePID(Controller):
         a_q = a[1, 1] + a[1, 0] * c * a[0, 1]
         a_th = a[1, 3] + a[1, 0] * c * a[0, 3]
         b_q = b[1] + a[1, 0] * c * b[0]
-        self.k_theta = -(st.omega_pitch**2 + a_th) / b_q
-        self.k_q = -(2 * st.zeta_pitch * st.omega_pitch + a_q) / b_q
+        self.k_theta = float(-(st.omega_pitch**2 + a_th) / b_q)  # (floats: the law runs in floats)
+        self.k_q = float(-(2 * st.zeta_pitch * st.omega_pitch + a_q) / b_q)
         self.kp = st.omega_depth / model.U
         self.ki = self.kp * st.omega_depth / 4 if st.integral else 0.0
         self.theta_max = math.radians(st.theta_max_deg)
+        _law_constants(self)
         self.reset()
 
     def reset(self) -> None:
@@ -58,17 +91,7 @@ class CascadePID(Controller):
         self.theta_cmd = 0.0
 
     def _step(self, t_s, x, depth_cmd_m):
-        w, q, z, theta = x
-        e = depth_cmd_m - z
-        raw = -(self.kp * e + self.ki * self.integral)
-        theta_c = min(max(raw, -self.theta_max), self.theta_max)
-        u = self.k_theta * (theta - theta_c) + self.k_q * q
-        # conditional integration: hold the integrator while saturated if the error would grow it
-        saturated = theta_c != raw or abs(u) >= self.fin_limit_rad
-        if self.ki and abs(e) < self.settings.integral_zone_m and not (saturated and e * self.integral > 0):
-            self.integral += e * self.period_s
-        self.theta_cmd = theta_c
-        return u
+        return _law_step(self, One, x, depth_cmd_m)
 
     def telemetry(self):
         return {"theta_cmd_rad": self.theta_cmd, "integral_m_s": self.integral}
@@ -83,13 +106,14 @@ class CascadePID(Controller):
 
 
 class PIDBatch(ControllerBatch):
-    """:meth:`CascadePID._step` over a batch, the same operations in the same order."""
+    """:func:`_law_step` over a batch (each controller its own gains)."""
 
     def __init__(self, controllers):
         super().__init__(controllers)
+        self.settings, self.fin_limit_rad = controllers[0].settings, self.lim
         self.kp, self.ki = self.stack("kp"), self.stack("ki")
         self.k_theta, self.k_q, self.theta_max = self.stack("k_theta"), self.stack("k_q"), self.stack("theta_max")
-        self.zone = controllers[0].settings.integral_zone_m
+        _law_constants(self)
         self.reset()
 
     def reset(self):
@@ -97,16 +121,7 @@ class PIDBatch(ControllerBatch):
         self.theta_cmd = np.zeros(self.n)
 
     def control(self, t_s, x, depth_cmd_m):
-        q, z, theta = x[:, 1], x[:, 2], x[:, 3]
-        e = depth_cmd_m - z
-        raw = -(self.kp * e + self.ki * self.integral)
-        theta_c = np.minimum(np.maximum(raw, -self.theta_max), self.theta_max)
-        u = self.k_theta * (theta - theta_c) + self.k_q * q
-        saturated = (theta_c != raw) | (np.abs(u) >= self.lim)
-        grow = (self.ki != 0) & (np.abs(e) < self.zone) & ~(saturated & (e * self.integral > 0))
-        self.integral = np.where(grow, self.integral + e * self.period_s, self.integral)
-        self.theta_cmd = theta_c
-        return self.clip(u)
+        return self.clip(_law_step(self, Many, x, depth_cmd_m))
 
     def telemetry(self):
         return {"theta_cmd_rad": self.theta_cmd, "integral_m_s": self.integral}
