@@ -11,6 +11,10 @@ the integral's limit was chosen on the nominal nonlinear step (6 and 20 m s over
 R = 30, were tuned on Prestero's Table 9.3 and kept on a design model with 2.3x less fin authority:
 ``q`` and ``r`` still set weights explicitly.) Anti-windup: conditional integration, and only
 within |e| < integral_zone_m.
+
+The law is written once, in :func:`_law_step`: :class:`LQR` and the vectorised :class:`LQRBatch`
+both call it, with the primitives of controllers.base (``One``, ``Many``). u = -K_aug x_aug is summed
+left to right in both, so the two paths agree bit for bit.
 """
 
 from __future__ import annotations
@@ -21,8 +25,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import solve_continuous_are
 
-from .base import (Controller, ControllerBatch, DEFAULT_RATE_HZ, SettingsError, as_matrix, check_positive,
-                   require_positive_definite, rowdot)
+from .base import (Controller, ControllerBatch, DEFAULT_RATE_HZ, Many, One, SettingsError, as_matrix,
+                   check_positive, require_positive_definite)
 
 
 @dataclass
@@ -36,6 +40,34 @@ class LQRSettings:
     max_integral_m_s: float = 50.0
     integral: bool = True
     integral_zone_m: float = 0.5    # integrate only while |depth error| < this (limits step overshoot)
+
+
+def _law_constants(k, gains):
+    """K's entries (floats, or (n,) arrays over a batch) and what the anti-windup needs."""
+    k._k_x = tuple(gains[:4])
+    k._integrating = len(gains) == 5
+    k._k_int, k._minus_k_int = (gains[4], -gains[4]) if k._integrating else (None, None)
+    k._zone = k.settings.integral_zone_m
+
+
+def _law_step(k, ops, x, depth_cmd_m):
+    """One control period of the LQR for ``k`` (an LQR with ``ops`` = One, or an LQRBatch with
+    Many): u = -K_aug [w, q, z - z_c, theta, integral] (unsaturated, returned), summed left to right,
+    and the conditional integration of z - z_c."""
+    w, q, z, theta = ops.columns(x)
+    e = z - depth_cmd_m
+    kw, kq, kz, kt = k._k_x
+    s = kw * w + kq * q + kz * e + kt * theta
+    if not k._integrating:
+        return -s
+    u = -(s + k._k_int * k.integral)
+    # hold the integrator outside |e| < zone, and while the fin saturates if integrating would push
+    # it further (integrating moves u by -K_i e T: hold where that has u's sign). One.same_sign
+    # differs from NumPy's only at NaN, where u is not saturated.
+    saturated = abs(u) >= k.fin_limit_rad
+    hold = (abs(e) >= k._zone) | (saturated & ops.same_sign(k._minus_k_int * e, u))
+    k.integral = ops.pick(hold, k.integral, k.integral + e * k.period_s)
+    return u
 
 
 class LQR(Controller):
@@ -67,22 +99,14 @@ class LQR(Controller):
             raise SettingsError(f"{self.name}: Riccati equation has no stabilising solution: {e}") from None
         self.K = (b.T @ p / r).ravel()
         self.closed_loop_poles = np.linalg.eigvals(a - b @ self.K[None, :])
-        self._k = [float(v) for v in self.K]  # u = -K x_aug summed left to right (as LQRBatch)
+        _law_constants(self, [float(v) for v in self.K])
         self.reset()
 
     def reset(self) -> None:
         self.integral = 0.0
 
     def _step(self, t_s, x, depth_cmd_m):
-        e = x[2] - depth_cmd_m
-        k = self._k
-        u = -(k[0] * x[0] + k[1] * x[1] + k[2] * e + k[3] * x[3] + (k[4] * self.integral if len(k) == 5 else 0.0))
-        if len(k) == 5:
-            saturated = abs(u) >= self.fin_limit_rad
-            # integrate unless the fin is saturated and integrating would push it further
-            if abs(e) < self.settings.integral_zone_m and not (saturated and np.sign(-self.K[4] * e) == np.sign(u)):
-                self.integral += e * self.period_s
-        return u
+        return _law_step(self, One, x, depth_cmd_m)
 
     def telemetry(self):
         return {"integral_m_s": self.integral}
@@ -96,26 +120,20 @@ class LQR(Controller):
 
 
 class LQRBatch(ControllerBatch):
-    """:meth:`LQR._step` over a batch (each controller its own K)."""
+    """:func:`_law_step` over a batch (each controller its own K)."""
 
     def __init__(self, controllers):
         super().__init__(controllers)
+        self.settings, self.fin_limit_rad = controllers[0].settings, self.lim
         self.K = self.stack("K")
-        self.zone = controllers[0].settings.integral_zone_m
+        _law_constants(self, [col.copy() for col in self.K.T])
         self.reset()
 
     def reset(self):
         self.integral = np.zeros(self.n)
 
     def control(self, t_s, x, depth_cmd_m):
-        e = x[:, 2] - depth_cmd_m
-        xa = np.column_stack((x[:, 0], x[:, 1], e, x[:, 3], self.integral))[:, :self.K.shape[1]]
-        u = -rowdot(self.K, xa)
-        if self.K.shape[1] == 5:
-            saturated = np.abs(u) >= self.lim
-            grow = (np.abs(e) < self.zone) & ~(saturated & (np.sign(-self.K[:, 4] * e) == np.sign(u)))
-            self.integral = np.where(grow, self.integral + e * self.period_s, self.integral)
-        return self.clip(u)
+        return self.clip(_law_step(self, Many, x, depth_cmd_m))
 
     def telemetry(self):
         return {"integral_m_s": self.integral}
