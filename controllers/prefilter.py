@@ -1,7 +1,10 @@
 """The common reference prefilter: any controller can be given the depth command through the same
 filter, the design's default reference model (controllers/reference_model.py), so that a baseline
 and a model follower see the same smooth command. Off unless a scenario asks for it
-(``[controller] prefilter = "reference"``); metrics stay measured against the raw command."""
+(``[controller] prefilter = "reference"``); metrics stay measured against the raw command.
+
+The filter's step is written once, :func:`_filter_step`, called by :class:`Prefiltered` and
+:class:`PrefilteredBatch` with the primitives of controllers.base (``One``, ``Many``)."""
 
 from __future__ import annotations
 
@@ -9,7 +12,15 @@ import numpy as np
 
 from auv_sim.vehicle.linear import zoh
 
-from .base import Controller, ControllerBatch, matvec
+from .base import Controller, ControllerBatch, Many, One, matvec
+
+
+def _filter_step(k, ops, depth_cmd_m):
+    """The reference depth at this sample (returned), then the filter's state one period on (sums in
+    controllers.base.matvec's order)."""
+    k.cmd_f = ops.entry(k.x_f, 2)
+    k.x_f = matvec(k.phi, k.x_f) + ops.scale(k.gam, depth_cmd_m)
+    return k.cmd_f
 
 
 class Prefiltered:
@@ -29,16 +40,11 @@ class Prefiltered:
         self.x_f = np.zeros(len(self.gam))
         self.cmd_f = 0.0
 
-    def _filtered(self, depth_cmd_m: float) -> float:
-        self.cmd_f = float(self.x_f[2])  # the reference depth at this sample, then one step on
-        self.x_f = matvec(self.phi, self.x_f) + self.gam * depth_cmd_m  # the batch's order of sums
-        return self.cmd_f
-
     def control(self, t_s, x, depth_cmd_m):
-        return self.inner.control(t_s, x, self._filtered(depth_cmd_m))
+        return self.inner.control(t_s, x, _filter_step(self, One, depth_cmd_m))
 
     def step(self, t_s, x, depth_cmd_m):
-        return self.inner.step(t_s, x, self._filtered(depth_cmd_m))
+        return self.inner.step(t_s, x, _filter_step(self, One, depth_cmd_m))
 
     def telemetry(self):
         return {**self.inner.telemetry(), "cmd_filtered_m": self.cmd_f}
@@ -72,9 +78,7 @@ class PrefilteredBatch(ControllerBatch):
         self.cmd_f = np.zeros(self.n)
 
     def control(self, t_s, x, depth_cmd_m):
-        self.cmd_f = self.x_f[:, 2].copy()
-        self.x_f = matvec(self.phi, self.x_f) + self.gam * depth_cmd_m[:, None]
-        return self.inner.control(t_s, x, self.cmd_f)
+        return self.inner.control(t_s, x, _filter_step(self, Many, depth_cmd_m))
 
     def telemetry(self):
         return {**self.inner.telemetry(), "cmd_filtered_m": self.cmd_f}
