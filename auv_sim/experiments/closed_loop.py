@@ -159,7 +159,6 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
     apply_sine_input(plant, disturbances)
     logged, j = 0, 0  # rows fully written, control steps taken
     lo = hi = 0.0  # lowest and highest depth commanded so far (relative to the start)
-    max_err, max_pitch, surface = envelope.max_depth_error_m, envelope.max_pitch_rad, envelope.surface
     depth_plane, advance, control, measure = plant.depth_plane, plant.stepper(raw), controller.control, disturbances.measure
     telemetry, reference_depth = controller.telemetry, controller.reference_depth
     quiet = disturbances.is_quiet()
@@ -200,10 +199,8 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
                 lo, hi = min(lo, cmd), max(hi, cmd)
                 if k == n:
                     break
-                if abs(theta) > max_pitch or lo - dz > max_err or dz - hi > max_err or (surface and z < 0.0):
-                    # a departure seen at the control rate: confirm and locate it at the physics rate
-                    if _check_log(plant, raw[:logged], command, start_depth_m, envelope) is not None:
-                        break
+                if left_envelope(plant, raw, logged, command, start_depth_m, envelope, theta, z, dz, lo, hi):
+                    break
                 raise_if_interrupted()
                 m = n_sub if k + n_sub <= n else n - k
                 advance(u, k + 1, m)
@@ -225,6 +222,25 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
         note = str(e) or "interrupted"
         raise RunInterrupted(result(logged, False, note), status, note) from None
     return result(n + 1)
+
+
+# How much wider than the envelope's pitch limit :func:`left_envelope`'s quick test is: its pitch
+# (math.asin of a raw row, as the controller sees it) and the exact test's (np.arcsin of the negated
+# argument) may differ in the last bits, and the quick test must never miss a row the exact one flags.
+PITCH_SLACK_RAD = 1e-9
+
+
+def left_envelope(plant, raw, rows: int, command: DepthCommand, start_depth_m: float, env: Envelope, theta: float,
+                  z: float, dz: float, lo: float, hi: float):
+    """The loop's envelope check at row ``rows - 1`` of ``raw`` (rows logged so far: ``rows``): a quick test of
+    that row's pitch ``theta``, NED depth ``z``, depth below the start ``dz`` and the lowest and
+    highest depths commanded so far (``lo``, ``hi``, relative to the start, 0 included) and, only
+    where it may be outside, :func:`_check_log` over ``raw[:rows]`` to confirm and locate the first
+    row outside. Returns what :func:`_check_log` returns (None where the run is still inside)."""
+    if (abs(theta) > env.max_pitch_rad - PITCH_SLACK_RAD or lo - dz > env.max_depth_error_m
+            or dz - hi > env.max_depth_error_m or (env.surface and z < 0.0)):
+        return _check_log(plant, raw[:rows], command, start_depth_m, env)
+    return None
 
 
 def _check_log(plant, raw, command: DepthCommand, start_depth_m: float, env: Envelope):
