@@ -4,6 +4,7 @@ time limit (or with discount 0 on a broach or a divergence), determinism under a
 conformance mixin; and MRAC through the environment against ``auv-sim run``."""
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,7 +14,8 @@ from dm_env import StepType, test_utils
 from auv_sim import suite
 from auv_sim.common.errors import InputError
 from auv_sim.experiments import metrics
-from auv_sim.experiments.experiment import run_scenario
+from auv_sim.experiments import scenario as scenario_module
+from auv_sim.experiments.experiment import _prepare, run_scenario
 from auv_sim.experiments.scenario import load
 from auv_sim.suite import remus
 
@@ -240,3 +242,53 @@ def _conformance_case(task):
 
 for _task in TASKS:
     globals()[f"TestDmEnvConformance_{_task}"] = _conformance_case(_task)
+
+
+MRAC_STEP = (Path(scenario_module.__file__).parent / "scenarios" / "mrac-step.toml").read_text()
+
+
+@pytest.mark.parametrize("envelope, command, status", [
+    ("max_pitch_deg = 20.0", "", "left-envelope"),   # first row outside: between two control steps
+    ("max_pitch_deg = 4.0", "", "left-envelope"),
+    ("max_pitch_deg = 5.0", "", "left-envelope"),    # at a control step
+    ("max_depth_error_m = 0.05", "", "left-envelope"),  # MRAC's 5.6 cm overshoot
+    ("", "size_m = -16.0", "left-envelope"),         # up towards the surface: the default 60 deg first
+    ("max_pitch_deg = 89.0", "size_m = -16.0", "broached"),  # up through the surface
+])
+def test_a_scenarios_envelope_ends_the_episode_where_auv_sim_run_ends_it(tmp_path, envelope, command, status):
+    """mrac-step with an [envelope] of its own (a TOML file, as a user writes one), MRAC through the
+    environment against run_scenario of the same file (what `auv-sim run <file>` runs): the episode
+    ends at the env step holding the run's last row (its first row outside the envelope, found at
+    the physics rate), with discount 0, reward 0, the run's status and message, and the same
+    trajectory up to there."""
+    text = MRAC_STEP + (f"\n[envelope]\n{envelope}\n" if envelope else "")
+    if command:
+        text = text.replace("size_m = 2.0", command)
+    path = tmp_path / "mine.toml"
+    path.write_text(text)
+    sc = load(path)
+    exp = run_scenario(sc)
+    assert exp.status == status
+    env = remus.make(remus.DepthTask, sc, sc.duration_s)
+    policy = suite.controller_policy(env, "mrac")
+    ts, steps = env.reset(), 0
+    while not ts.last():
+        ts = env.step(policy(ts))
+        steps += 1
+    rows = len(exp.result["t"])  # the run's rows: up to its first row outside
+    assert steps == -(-(rows - 1) // 2)  # the env step (two physics steps) that logged that row
+    assert ts.discount == 0.0 and ts.reward == 0.0
+    assert env.physics.failure == exp.error and env.physics.failure.startswith(exp.status + ":")
+    h = env.physics.history()
+    np.testing.assert_array_equal(h["z"][:rows] - 15.0, exp.result["z"])
+    np.testing.assert_array_equal(h["theta"][:rows], exp.result["theta"])
+
+
+def test_the_task_takes_the_engines_envelope_and_fin_limit(tmp_path):
+    """The fin limit is the plant's as build_plant resolved it ([plant] fin_limit_deg here), and the
+    envelope the one run_scenario gives the closed loop."""
+    sc = load("mrac-step").with_changes(plant={"fin_limit_deg": 10.0}, envelope={"max_pitch_deg": 30.0})
+    env = remus.make(remus.DepthTask, sc, 40.0)
+    assert env.action_spec().maximum[0] == math.radians(10.0) == env.physics.plant.fin.config.limit_rad
+    assert env.task.envelope == _prepare(sc).envelope
+    assert env.task.envelope.max_pitch_rad == math.radians(30.0)

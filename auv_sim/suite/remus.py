@@ -22,8 +22,11 @@ current              60 s     depth_step in a constant current: horizontal, 0-0.
                               direction, plus a vertical part of U(-0.05, 0.05) m/s
 ==================== ======== ===================================================================
 
-An episode ends early, with discount 0, where the plant diverges, the vehicle broaches (reaches
-the surface) or pitches beyond 60 deg.
+An episode ends early, with discount 0 and reward 0, where the plant diverges or the vehicle leaves
+the scenario's ``[envelope]`` (mrac-step's: within 10 m of the depths commanded so far, pitch within
++-60 deg, below the surface): by the closed loop's own check (:func:`closed_loop.left_envelope`) at
+every physics step, so at the physics step where ``auv-sim run`` of the same scenario ends, with its
+status and message (``physics.failure`` = "<status>: <message>", as an Experiment's ``error``).
 
 The action is one finite stern-plane angle (rad) of shape (1,): another shape, a non-number or a
 NaN/inf is refused (ValueError); an angle beyond the fin limit is clipped to it and counted in
@@ -45,15 +48,19 @@ from dm_control.suite import base
 from dm_control.utils import containers, rewards
 from dm_env import specs
 
-from ..experiments.closed_loop import apply_sine_input
-from ..experiments.experiment import build_plant
-from ..experiments.scenario import Scenario, load, plant_coefficients
+from ..experiments.closed_loop import (
+    ClosedLoopDiverged,
+    Envelope,
+    apply_sine_input,
+    left_envelope,
+)
+from ..experiments.experiment import Prepared, _prepare, build_plant
+from ..experiments.scenario import Scenario, load
 from ..experiments.signals import DepthCommand
-from ..vehicle.plant import PlantDiverged
+from ..vehicle.plant import PlantDiverged, RemusPlant
 
 CONTROL_TIMESTEP_S = 0.02
 BASE_SCENARIO = "mrac-step"
-MAX_PITCH_RAD = math.radians(60.0)
 # reward: depth error within +-0.1 m scores 1, falling to 0.1 at 2 m beyond; fin effort costs up to 20 %
 DEPTH_BOUNDS_M, DEPTH_MARGIN_M = 0.1, 2.0
 
@@ -62,8 +69,9 @@ SUITE = containers.TaggedTasks()
 
 class Physics(mujoco.Physics):
     """A RemusPlant as a dm_control Physics (one MjData shared by both). ``step`` is the plant's native
-    step with the held stern-plane command; ``reset`` keeps the plant's inputs (fin settings, heading
-    hold, current, sinusoid). ``history`` holds every raw plant row since the last reset;
+    step with the held stern-plane command, logged as the closed loop logs it (the plant's stepper
+    writing raw rows into one preallocated array); ``reset`` keeps the plant's inputs (fin settings,
+    heading hold, current, sinusoid). ``history()`` gives every physics step since the last reset;
     ``actions_clipped`` counts the actions beyond the fin limit since then (clipped to it)."""
 
     @classmethod
@@ -73,12 +81,21 @@ class Physics(mujoco.Physics):
         physics = cls.__new__(cls)
         physics.plant, physics.initial, physics.start_depth_m = plant, dict(initial), start_depth_m
         physics.new_plant = new_plant
-        physics.failure = ""
-        physics.actions_clipped = 0
-        physics._fin_cmd = 0.0
-        physics._rows = []
+        physics._log(np.empty((1024, plant.LOG_WIDTH)))
+        physics._begin()
         physics.__init__(wrapper.MjData(plant.data))
         return physics
+
+    def _log(self, raw: np.ndarray) -> None:
+        self._raw, self._advance = raw, self.plant.stepper(raw)
+
+    def _begin(self) -> None:
+        """The episode's bookkeeping at its start: no failure, no clip, fin command 0, nothing logged
+        (``rows``: rows logged; ``checked``: rows the task has checked; ``lo``/``hi``: the depths
+        commanded over those, relative to the start; ``decoded``: the task's decoding of the last
+        row, None until it decodes it)."""
+        self.failure, self.actions_clipped, self._fin_cmd = "", 0, 0.0
+        self.rows, self.checked, self.lo, self.hi, self.decoded = 0, 0, 0.0, 0.0, None
 
     def copy(self, share_model: bool = False) -> "Physics":
         """An independent Physics in this one's state: a fresh plant (``new_plant``) given this plant's
@@ -93,21 +110,19 @@ class Physics(mujoco.Physics):
         mj.mj_copyData(plant.data, plant.model, self.plant.data)
         plant._last_good[:] = self.plant._last_good
         other = type(self).from_plant(plant, self.initial, self.start_depth_m, self.new_plant)
-        other.failure, other.actions_clipped, other._fin_cmd = self.failure, self.actions_clipped, self._fin_cmd
-        other._rows = [r.copy() for r in self._rows]
-        return other
+        other._log(self._raw.copy())
+        for key in ("failure", "actions_clipped", "_fin_cmd", "rows", "checked", "lo", "hi"):
+            setattr(other, key, getattr(self, key))
+        return other  # (decoded stays None: the copy decodes its own current state)
 
     def set_control(self, control_value) -> None:
         self._fin_cmd = float(np.asarray(control_value, dtype=float).reshape(-1)[0])
 
     def reset(self, keyframe_id=None) -> None:
         self.plant.reset(depth_m=self.start_depth_m, **self.initial)
-        self.failure = ""
-        self.actions_clipped = 0
-        self._fin_cmd = 0.0
-        row = np.empty((1, self.plant.LOG_WIDTH))
-        self.plant.log_state(row[0])
-        self._rows = [row]
+        self._begin()
+        self.plant.log_state(self._raw[0])
+        self.rows = 1
 
     def after_reset(self) -> None:
         self.plant.forward()
@@ -115,9 +130,13 @@ class Physics(mujoco.Physics):
     def step(self, nstep: int = 1) -> None:
         if self.failure:
             return  # the episode is over; the environment resets on its next step
-        log = np.empty((nstep, self.plant.LOG_WIDTH))
+        if self.rows + nstep > len(self._raw):
+            raw = np.empty((2 * (self.rows + nstep), self.plant.LOG_WIDTH))
+            raw[:self.rows] = self._raw[:self.rows]
+            self._log(raw)
+        self.decoded = None
         try:
-            self.plant.advance(self._fin_cmd, nstep, log)
+            self._advance(self._fin_cmd, self.rows, nstep)
         except PlantDiverged as e:
             self.failure = f"diverged: {e}"
             last = self.plant._last_good  # back to the last finite state, so observations stay finite
@@ -125,8 +144,8 @@ class Physics(mujoco.Physics):
             self.data.qpos[:], self.data.qvel[:] = last[1:1 + nq], last[1 + nq:]
             self.data.time = last[0]
             self.plant.forward()
-            return
-        self._rows.append(log)
+            return  # as the closed loop: the failing period's rows are not logged
+        self.rows += nstep
 
     def raw_row(self) -> np.ndarray:
         """The plant's current raw row: [time, qpos, qvel, fin command, fin]."""
@@ -136,19 +155,22 @@ class Physics(mujoco.Physics):
 
     def history(self) -> dict[str, np.ndarray]:
         """Named signals (RemusPlant.signals) at the physics rate since the last reset."""
-        return self.plant.signals(np.concatenate(self._rows))
+        return self.plant.signals(self._raw[:self.rows].copy())
 
 
 class DepthTask(base.Task):
-    """Track a depth command with the stern plane; the scenario gives plant, start and command."""
+    """Track a depth command with the stern plane; the scenario gives plant, start and command, and
+    the engine's preparation of it (:func:`experiment._prepare`: the objects ``auv-sim run`` runs)
+    the nominal coefficients, the fin limit (the plant's, as ``build_plant`` resolved it), the
+    start depth and the envelope."""
 
-    def __init__(self, scenario: Scenario, *, random=None):
+    def __init__(self, scenario: Scenario, prepared: Prepared, *, random=None):
         super().__init__(random=random)
         self.scenario = scenario
-        self.nominal = plant_coefficients(scenario.plant)
+        self.nominal = prepared.plant.coefficients
         self.command: DepthCommand = scenario.command
-        self.fin_limit_rad = self.nominal.fin_limit_rad if not scenario.plant["fin_limit_deg"] else \
-            math.radians(scenario.plant["fin_limit_deg"])
+        self.envelope: Envelope = prepared.envelope
+        self.fin_limit_rad = prepared.plant.fin.config.limit_rad
 
     # -- per-episode draws (overridden by the tasks that draw) ---------------------------------
     def draw(self, physics: Physics) -> None:
@@ -184,14 +206,54 @@ class DepthTask(base.Task):
         if abs(angle) > lim:
             physics.actions_clipped += 1
             angle = math.copysign(lim, angle)
-        physics.set_control(angle)
+        physics._fin_cmd = angle
+
+    def after_step(self, physics: Physics) -> None:
+        self.check(physics)
+        super().after_step(physics)
+
+    def check(self, physics: Physics) -> None:
+        """The envelope at every physics row logged since the last check, by the loop's own check
+        (:func:`closed_loop.left_envelope`, with the depths commanded so far at the physics rate);
+        at the first row outside, ``physics.failure`` = "<status>: <message>". Each row is decoded
+        once (:meth:`decode`); the last one's decoding is kept in ``physics.decoded`` for the
+        observation and the reward."""
+        raw, start, env, command, plant = physics._raw, physics.start_depth_m, self.envelope, self.command, physics.plant
+        lo, hi, decoded = physics.lo, physics.hi, physics.decoded
+        for r in range(physics.checked, physics.rows):
+            decoded = self.decode(raw[r])
+            _, _, _, z, theta, cmd = decoded
+            lo, hi = min(lo, cmd), max(hi, cmd)
+            if physics.failure:
+                continue
+            try:
+                found = left_envelope(plant, raw, r + 1, command, start, env, theta, z, z - start, lo, hi)
+            except ClosedLoopDiverged as e:
+                physics.failure = f"{e.status}: {e}"
+                continue
+            if found is not None:
+                physics.failure = f"{found[2].status}: {found[1]}"
+        physics.checked, physics.lo, physics.hi, physics.decoded = physics.rows, lo, hi, decoded
+
+    def decode(self, row: np.ndarray) -> tuple:
+        """(row, w, q, z, theta, command) of a raw row: the controller's input as the closed loop
+        decodes it (``RemusPlant.depth_plane``) and the command at the row's time."""
+        w, q, z, theta = RemusPlant.depth_plane(row)
+        return row, w, q, z, theta, float(self.command(float(row[0])))
+
+    def _decoded(self, physics: Physics) -> tuple:
+        """The decoding of the current state: the last logged row, checked; after a divergence (the
+        failing period is not logged) the last finite state the plant went back to."""
+        if physics.checked != physics.rows:
+            self.check(physics)
+        if physics.decoded is None:
+            physics.decoded = self.decode(physics.raw_row())
+        return physics.decoded
 
     def get_observation(self, physics: Physics) -> collections.OrderedDict:
-        row = physics.raw_row()
-        w, q, z, theta = physics.plant.depth_plane(row)
+        row, w, q, z, theta, cmd = self._decoded(physics)
         s = physics.plant.signals(row[None, :])
         depth = z - physics.start_depth_m
-        cmd = float(self.command(float(row[0])))
         obs = collections.OrderedDict()
         obs["depth_error_m"] = np.array(depth - cmd)
         obs["depth_m"] = np.array(z)
@@ -210,21 +272,15 @@ class DepthTask(base.Task):
     def get_reward(self, physics: Physics) -> float:
         if physics.failure:
             return 0.0
-        obs = self.get_observation(physics)
-        track = rewards.tolerance(float(obs["depth_error_m"]), bounds=(-DEPTH_BOUNDS_M, DEPTH_BOUNDS_M),
+        row, _, _, z, _, cmd = self._decoded(physics)
+        track = rewards.tolerance(z - physics.start_depth_m - cmd, bounds=(-DEPTH_BOUNDS_M, DEPTH_BOUNDS_M),
                                   margin=DEPTH_MARGIN_M, value_at_margin=0.1, sigmoid="gaussian")
-        effort = rewards.tolerance(float(obs["fin_rad"]) / self.fin_limit_rad, margin=1.0, value_at_margin=0.0,
+        effort = rewards.tolerance(float(row[-1]) / self.fin_limit_rad, margin=1.0, value_at_margin=0.0,
                                    sigmoid="quadratic")
         return float(track * (4.0 + effort) / 5.0)
 
     def get_termination(self, physics: Physics):
-        if not physics.failure:
-            row = physics.raw_row()
-            _, _, z, theta = physics.plant.depth_plane(row)
-            if z < 0.0:
-                physics.failure = f"broached: reached the surface at t = {row[0]:.2f} s"
-            elif abs(theta) > MAX_PITCH_RAD:
-                physics.failure = f"left-envelope: pitch {math.degrees(theta):.1f} deg at t = {row[0]:.2f} s"
+        self._decoded(physics)
         return 0.0 if physics.failure else None
 
 
@@ -253,11 +309,10 @@ class CurrentDepthStep(DepthTask):
 
 def make(task_cls, scenario: Scenario, time_limit_s: float, random=None, environment_kwargs=None):
     """A control.Environment of a task on a fresh plant built from ``scenario``."""
-    plant, initial = build_plant(scenario)
-    physics = Physics.from_plant(plant, initial, float(scenario.plant["start_depth_m"]),
-                                 lambda: build_plant(scenario)[0])
+    p = _prepare(scenario)  # what auv-sim run would run: plant, start, envelope
+    physics = Physics.from_plant(p.plant, p.initial, p.start_depth_m, lambda: build_plant(scenario)[0])
     kwargs = {"time_limit": time_limit_s, "control_timestep": CONTROL_TIMESTEP_S, **(environment_kwargs or {})}
-    return control.Environment(physics, task_cls(scenario, random=random), **kwargs)
+    return control.Environment(physics, task_cls(scenario, p, random=random), **kwargs)
 
 
 def _base(duration_s: float, **changes) -> Scenario:
