@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .reference_loop import ReferenceLoop, ReferenceLoopBatch
+from .reference_loop import ReferenceLoop, ReferenceLoopBatch, command, output_error
 from .reference_model import reference_settings
 from .base import (Controller, ControllerBatch, DEFAULT_RATE_HZ, SettingsError, as_matrix, check_choice, check_nonnegative,
                    check_positive, matvec, require_positive_definite, rowdot)
@@ -208,7 +208,7 @@ def _law_step(k, ops, x, u_m):
     the output error, the adaptation (integral law, projection, clips), the gains, the command,
     the reference model's update. Returns (u, u_sat)."""
     st, T = k.settings, k.period_s
-    y_e = k.y_e = k.loop.output_error(x)
+    y_e = k.y_e = output_error(k.loop, ops, x)
     adapt = abs(y_e) > st.dead_zone
     if k._freeze:
         adapt = ops.pick(k.saturated, False, adapt)
@@ -246,10 +246,7 @@ def _law_step(k, ops, x, u_m):
                 ku = ops.pick(adapt, ku - st.beta * y_e * u_m, ku)
     k.kx, k.ku = kx, (-ops.z(kx) + k.Ku_i if k._deviation else ku)  # (K_u = -K_x[z] + K_u,i: telemetry)
     u = ops.dot(kx, phi) + ku * u_m + k.kb
-    u_sat = ops.saturate(k, u)
-    k.saturated = u_sat != u
-    k.loop.advance(u_m, u, u_sat, hedge_saturation=k._hedge_saturation, hedge_lag=st.actuator_hedge)
-    return u, u_sat
+    return u, command(k, ops, u_m, u)
 
 
 class MRAC(Controller):
@@ -304,7 +301,7 @@ class MRAC(Controller):
     # -- the laws, also used by the Lyapunov test -------------------------------------------
     def output_error(self, x: np.ndarray, x_m: np.ndarray) -> float:
         """y_e = B^T P (x - x_m), the hyperstable block's scalar output."""
-        return self.loop.output_error(x, x_m)
+        return output_error(self.loop, _One, x, x_m)
 
     def adaptation_rates(self, x: np.ndarray, u_m: float, y_e: float):
         """(dK_x/dt, dK_u/dt, dk_b/dt) of the integral law at the present gains, with the robust terms

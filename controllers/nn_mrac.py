@@ -21,14 +21,15 @@ from __future__ import annotations
 
 import json
 import math
+import operator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .base import (Controller, ControllerBatch, DEFAULT_RATE_HZ, SettingsError, check_choice, check_nonnegative,
-                   check_positive, matvec, rowdot)
-from .reference_loop import ReferenceLoop, ReferenceLoopBatch
+from .base import Controller, ControllerBatch, DEFAULT_RATE_HZ, SettingsError, check_choice, check_nonnegative, check_positive
+from .mrac import _Many, _One
+from .reference_loop import ReferenceLoop, ReferenceLoopBatch, command, output_error
 from .reference_model import reference_settings
 
 WEIGHTS_DIR = Path(__file__).with_name("weights")
@@ -46,10 +47,80 @@ def weights_path(model) -> Path:
 _SCALES = {n: FEATURE_SCALES[:n].copy() for n in (3, 6)}
 
 
+class _OneNN(_One):
+    """MRAC's scalar primitives (controllers/mrac.py), and the few more the network needs."""
+    cols = staticmethod(np.ndarray.tolist)     # the state's entries [w, q, z, theta]
+    stack = staticmethod(np.array)             # per-row values side by side: a vector
+    sqrt = staticmethod(math.sqrt)
+    every = staticmethod(bool)                 # every row selected
+
+
+class _ManyNN(_Many):
+    """MRAC's batched primitives, and the same few more."""
+    cols = staticmethod(operator.attrgetter("T"))
+    stack = staticmethod(np.column_stack)
+    sqrt = staticmethod(np.sqrt)
+    every = staticmethod(np.all)
+
+
+def _features(ops, x, z_m, u_m, n_in):
+    """xi = [z, z_m - z, u_m] (inputs "paper"), then [w, q, theta] ("paper+state"), over the scales."""
+    c = ops.cols(x)
+    z = c[2]
+    return ops.stack((z, z_m - z, u_m) if n_in == 3 else (z, z_m - z, u_m, c[0], c[1], c[3])) / _SCALES[n_in]
+
+
 def features(x: np.ndarray, z_m: float, u_m: float, n_in: int) -> np.ndarray:
-    w, q, z, th = x.tolist()
-    xi = np.array((z, z_m - z, u_m) if n_in == 3 else (z, z_m - z, u_m, w, q, th))
-    return xi / _SCALES[n_in]
+    return _features(_OneNN, x, z_m, u_m, n_in)
+
+
+def _hidden(k, ops, xi):
+    """h = [tanh(W1 xi + b1) - tanh(b1); 1]."""
+    h = np.ones(xi.shape[:-1] + (k.b1.shape[-1] + 1,))
+    h[..., :-1] = np.tanh(ops.mv(k.W1, xi) + k.b1) - k.tanh_b1
+    return h
+
+
+def _weight_rate(k, ops, h, y_e):
+    """Eq. (26) for u_nn = +w^T h and e = x - x_m: dw/dt = -Gamma h y_e."""
+    return ops.sv(y_e, -k.settings.gamma * h)
+
+
+def _law_constants(k):
+    k._freeze, k._hedge_saturation = k.settings.saturation == "freeze", k.settings.saturation == "hedge"
+
+
+def _law_step(k, ops, x, u_m):
+    """One control period of NN-MRAC for ``k`` (an NNMRAC with ``ops`` = _OneNN, or an NNMRACBatch
+    with _ManyNN): the output error, the network's output, the online law (eq. 26, normalised,
+    projected, frozen while the fin saturates under saturation = "freeze"), the command, the
+    reference loop's update. Returns (u, u_sat)."""
+    st, T = k.settings, k.period_s
+    y_e = k.y_e = output_error(k.loop, ops, x)
+    h = _hidden(k, ops, _features(ops, x, ops.z(k.loop.x_m), u_m, k.n_in))
+    if k.online and not (k._freeze and ops.every(k.saturated)):
+        rate = _weight_rate(k, ops, h, y_e)
+        if st.normalise:  # dw/dt / (1 + normalise |h|^2)
+            rate = ops.div(rate, 1.0 + st.normalise * ops.dot(h, h))
+        w = k.w + T * rate
+        if st.projection is not None:  # |w - w(0)| <= projection
+            dw = w - k.w0
+            norm = ops.sqrt(ops.dot(dw, dw))
+            over = norm > st.projection
+            if not ops.idle(over):
+                w = ops.pick_rows(over, k.w0 + ops.sv(st.projection / ops.pick(over, norm, 1.0), dw), w)
+        if k._freeze:
+            w = ops.pick_rows(k.saturated, k.w, w)
+        k.w = w
+    k.u_nn = ops.dot(k.w, h)
+    u = (ops.dot(k.Kx0, x) + k.Ku0 * u_m) + k.u_nn
+    return u, command(k, ops, u_m, u)
+
+
+def _telemetry(k, ops):
+    dw = k.w - k.w0
+    return {"y_e": k.y_e, "u_nn_rad": k.u_nn, "weight_norm": ops.sqrt(ops.dot(k.w, k.w)),
+            "weight_change_norm": ops.sqrt(ops.dot(dw, dw))}
 
 
 @dataclass
@@ -101,8 +172,8 @@ class NNMRAC(Controller):
             self.W1, self.b1, self.w0, self.training = load_weights(
                 Path(st.weights) if st.weights else weights_path(model), model, st.inputs, self.name)
         self.online = st.mode in ("online", "both")
-        self._tanh_b1 = np.tanh(self.b1)  # the centring term, constant
-        self._h = np.ones(len(self.b1) + 1)
+        self.tanh_b1 = np.tanh(self.b1)  # the centring term, constant
+        _law_constants(self)
         self.reset()
 
     def reset(self) -> None:
@@ -113,39 +184,18 @@ class NNMRAC(Controller):
         self.saturated = False
 
     def hidden_output(self, xi: np.ndarray) -> np.ndarray:
-        h = self._h
-        h[:-1] = np.tanh(self.W1 @ xi + self.b1) - self._tanh_b1
-        return h.copy()
+        return _hidden(self, _OneNN, xi)
 
     def weight_rate(self, h: np.ndarray, y_e: float) -> np.ndarray:
-        """Eq. (26) for u_nn = +w^T h and e = x - x_m: dw/dt = -Gamma h y_e."""
-        return -self.settings.gamma * h * y_e
+        """Eq. (26) for u_nn = +w^T h and e = x - x_m: dw/dt = -Gamma h y_e (:func:`_weight_rate`)."""
+        return _weight_rate(self, _OneNN, h, y_e)
 
     def lyapunov(self, e: np.ndarray, w_tilde: np.ndarray) -> float:
         """Eq. (27): V = 1/2 e^T P e + 1/2 w~^T Gamma^-1 w~."""
         return float(0.5 * e @ self.P @ e + 0.5 * w_tilde @ w_tilde / self.settings.gamma)
 
     def _step(self, t_s, x, depth_cmd_m):
-        st, T = self.settings, self.period_s
-        u_m = depth_cmd_m
-        self.y_e = y_e = self.loop.output_error(x)
-        h = self.hidden_output(features(x, self.loop.x_m[2], u_m, self.n_in))
-        if self.online and not (st.saturation == "freeze" and self.saturated):
-            rate = self.weight_rate(h, y_e)
-            if st.normalise:
-                rate = rate / (1.0 + st.normalise * float(h @ h))
-            self.w = self.w + T * rate
-            if st.projection is not None:
-                dw = self.w - self.w0
-                n = math.sqrt(dw @ dw)
-                if n > st.projection:
-                    self.w = self.w0 + dw * (st.projection / n)
-        self.u_nn = float(self.w @ h)
-        u = float(self.Kx0 @ x + self.Ku0 * u_m) + self.u_nn
-        u_sat = min(max(u, -self.fin_limit_rad), self.fin_limit_rad)
-        self.saturated = u_sat != u
-        self.loop.advance(u_m, u, u_sat, hedge_saturation=st.saturation == "hedge", hedge_lag=st.actuator_hedge)
-        return u
+        return _law_step(self, _OneNN, x, depth_cmd_m)[0]
 
     def reference_depth(self) -> float:
         return self.loop.z_m
@@ -155,9 +205,7 @@ class NNMRAC(Controller):
         return self.Kx0.copy(), 0.0
 
     def telemetry(self) -> dict[str, float]:
-        dw = self.w - self.w0
-        return {"y_e": self.y_e, "u_nn_rad": self.u_nn, "weight_norm": math.sqrt(self.w @ self.w),
-                "weight_change_norm": math.sqrt(dw @ dw)}
+        return _telemetry(self, _OneNN)
 
     @classmethod
     def batch(cls, controllers):
@@ -165,17 +213,18 @@ class NNMRAC(Controller):
 
 
 class NNMRACBatch(ControllerBatch):
-    """:meth:`NNMRAC._step` over a batch (each controller its own weights and design)."""
+    """:func:`_law_step` over a batch (each controller its own weights and design)."""
 
     def __init__(self, controllers):
         super().__init__(controllers)
-        self.st = controllers[0].settings
+        self.settings = controllers[0].settings
         self.n_in = controllers[0].n_in
         self.loop = ReferenceLoopBatch([c.loop for c in controllers])
         self.Kx0, self.Ku0 = self.stack("Kx0"), self.stack("Ku0")
         self.W1, self.b1, self.w0 = self.stack("W1"), self.stack("b1"), self.stack("w0")
-        self.tanh_b1 = self.stack("_tanh_b1")
+        self.tanh_b1 = self.stack("tanh_b1")
         self.online = controllers[0].online
+        _law_constants(self)
         self.reset()
 
     def reset(self):
@@ -186,40 +235,13 @@ class NNMRACBatch(ControllerBatch):
         self.saturated = np.zeros(self.n, dtype=bool)
 
     def control(self, t_s, x, depth_cmd_m):
-        st, T, u_m = self.st, self.period_s, depth_cmd_m
-        self.y_e = y_e = self.loop.output_error(x)
-        z, z_m = x[:, 2], self.loop.x_m[:, 2]
-        cols = (z, z_m - z, u_m) if self.n_in == 3 else (z, z_m - z, u_m, x[:, 0], x[:, 1], x[:, 3])
-        xi = np.column_stack(cols) / _SCALES[self.n_in]
-        h = np.ones((self.n, self.W1.shape[1] + 1))
-        h[:, :-1] = np.tanh(matvec(self.W1, xi) + self.b1) - self.tanh_b1
-        if self.online:
-            rate = -st.gamma * h * y_e[:, None]
-            if st.normalise:
-                rate = rate / (1.0 + st.normalise * rowdot(h, h))[:, None]
-            w = self.w + T * rate
-            if st.projection is not None:
-                dw = w - self.w0
-                norm = np.sqrt(rowdot(dw, dw))
-                w = np.where((norm > st.projection)[:, None],
-                             self.w0 + dw * (st.projection / np.where(norm > 0, norm, 1.0))[:, None], w)
-            if st.saturation == "freeze":
-                w = np.where(self.saturated[:, None], self.w, w)
-            self.w = w
-        self.u_nn = rowdot(self.w, h)
-        u = (rowdot(self.Kx0, x) + self.Ku0 * u_m) + self.u_nn
-        u_sat = self.clip(u)
-        self.saturated = u_sat != u
-        self.loop.advance(u_m, u, u_sat, hedge_saturation=st.saturation == "hedge", hedge_lag=st.actuator_hedge)
-        return u_sat
+        return _law_step(self, _ManyNN, x, depth_cmd_m)[1]
 
     def reference_depth(self):
         return self.loop.z_m
 
     def telemetry(self):
-        dw = self.w - self.w0
-        return {"y_e": self.y_e, "u_nn_rad": self.u_nn, "weight_norm": np.sqrt(rowdot(self.w, self.w)),
-                "weight_change_norm": np.sqrt(rowdot(dw, dw))}
+        return _telemetry(self, _ManyNN)
 
 
 def load_weights(path: Path, model, inputs: str, owner: str):
