@@ -277,43 +277,100 @@ def matvec(m: np.ndarray, v: np.ndarray) -> np.ndarray:
 # floats and arrays; ``&`` and ``|`` join conditions in both. Nothing of any law is in them.
 
 class One:
-    """One controller: a state is a float64 4-vector, per-row values are Python floats."""
+    """One controller: a state is a float64 4-vector, per-row values are Python floats, vectors (4,)
+    arrays."""
+    columns = staticmethod(np.ndarray.tolist)                      # a state's entries, as floats
+    mv = staticmethod(np.ndarray.dot)                              # matrix times each row's vector (BLAS)
+    sv = staticmethod(operator.mul)                                # each row's value times its vector
+    div = staticmethod(operator.truediv)                           # each row's vector over its value
+    idle = staticmethod(operator.not_)                             # no row selected: a term can be skipped
+    every = staticmethod(bool)                                     # every row selected
+    value = float                                                  # a design constant as a per-row value
+    stack = staticmethod(np.array)                                 # per-row values side by side: a vector
+    sqrt = staticmethod(math.sqrt)
+    z = staticmethod(operator.itemgetter(2))                       # each row's z entry
 
     @staticmethod
-    def columns(x):                       # a state's entries, as floats
-        return x.tolist()
+    def dot(a, b):                                                 # each row's a . b (BLAS)
+        return float(a.dot(b))
 
     @staticmethod
-    def clip(v, lo, hi):
+    def minus_z(v, s):                                             # v - [0, 0, s, 0], each row
+        v = v.copy()
+        v[2] -= s
+        return v
+
+    @staticmethod
+    def clip(v, lo, hi):                                           # per-row values within [lo, hi]
         return min(max(v, lo), hi)
 
     @staticmethod
-    def pick(mask, a, b):                 # a where mask, else b
+    def pick(mask, a, b):                                          # a where mask, else b (values or vectors)
         return a if mask else b
 
+    pick_rows = pick
+
     @staticmethod
-    def same_sign(a, b):                  # np.sign(a) == np.sign(b), but NaN counts as 0
+    def keep(mask, new, old):                                      # (K_x, K_u, k_b): new where mask, else old
+        return new if mask else old
+
+    @staticmethod
+    def saturate(k, u):                                            # the fin command within the fin limit
+        return min(max(u, -k.fin_limit_rad), k.fin_limit_rad)
+
+    @staticmethod
+    def same_sign(a, b):                                           # np.sign(a) == np.sign(b), but NaN counts as 0
         return (a > 0) - (a < 0) == (b > 0) - (b < 0)
 
     @staticmethod
-    def entry(v, i):                      # each row's i-th entry of a vector
+    def entry(v, i):                                               # each row's i-th entry of a vector
         return float(v[i])
 
-    scale = staticmethod(operator.mul)    # each row's vector times its value
 
-
-class Many:
-    """A batch: states (n, 4), per-row values (n,) arrays, vectors (n, m)."""
+class Many(One):
+    """A batch: states (n, 4), per-row values (n,) arrays, vectors (n, m); sums in a fixed order."""
+    columns = staticmethod(operator.attrgetter("T"))               # each column, (n,)
+    mv = staticmethod(matvec)
+    dot = staticmethod(rowdot)
+    stack = staticmethod(np.column_stack)
+    sqrt = staticmethod(np.sqrt)
+    every = staticmethod(np.all)
+    pick = staticmethod(np.where)
+    value = staticmethod(np.asarray)
 
     @staticmethod
-    def columns(x):                       # each column, (n,)
-        return x.T
+    def sv(s, v):
+        return s[:, None] * v
+
+    @staticmethod
+    def div(v, s):
+        return v / s[:, None]
+
+    @staticmethod
+    def z(v):
+        return v[:, 2]
+
+    @staticmethod
+    def minus_z(v, s):
+        v = v.copy()
+        v[:, 2] -= s
+        return v
 
     @staticmethod
     def clip(v, lo, hi):
         return np.minimum(np.maximum(v, lo), hi)
 
-    pick = staticmethod(np.where)
+    @staticmethod
+    def pick_rows(mask, a, b):
+        return np.where(mask[:, None], a, b)
+
+    @staticmethod
+    def keep(mask, new, old):
+        return np.where(mask[:, None], new[0], old[0]), np.where(mask, new[1], old[1]), np.where(mask, new[2], old[2])
+
+    @staticmethod
+    def idle(mask):
+        return not mask.any()
 
     @staticmethod
     def same_sign(a, b):
@@ -324,5 +381,5 @@ class Many:
         return v[:, i].copy()
 
     @staticmethod
-    def scale(v, s):
-        return v * s[:, None]
+    def saturate(k, u):
+        return k.clip(u)  # NaN where u is not finite, for the caller to report

@@ -20,7 +20,7 @@ while the fin saturates; "hedge" is pseudo-control hedging: the reference model 
 B (u_sat - u), so it does not ask for what the fin could not give), and an adaptive bias k_b.
 
 The law is written once, in :func:`_law_step` (and :func:`_rates`): the scalar :class:`MRAC` and the
-vectorised :class:`MRACBatch` both call it, each with its primitives (:class:`_One`, :class:`_Many`:
+vectorised :class:`MRACBatch` both call it, each with its primitives (:class:`One`, :class:`Many`:
 products, dot products, clips and per-row selection, no law in them). The scalar's dot products are
 BLAS's, the batch's are summed in a fixed order (controllers.base.rowdot); that is the only
 difference between the two (rounding, below 1e-12 over 60 s).
@@ -30,15 +30,14 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import operator
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from .reference_loop import ReferenceLoop, ReferenceLoopBatch, command, output_error
 from .reference_model import reference_settings
-from .base import (Controller, ControllerBatch, DEFAULT_RATE_HZ, SettingsError, as_matrix, check_choice, check_nonnegative,
-                   check_positive, matvec, require_positive_definite, rowdot)
+from .base import (Controller, ControllerBatch, DEFAULT_RATE_HZ, Many, One, SettingsError, as_matrix, check_choice, check_nonnegative,
+                   check_positive, require_positive_definite, rowdot)
 
 
 @dataclass
@@ -74,93 +73,6 @@ VARIANTS = {
     "bounded": {"regressor": "deviation", "normalise": 1.0, "sigma": 0.5, "bounds": "design", "feedforward": 3.0},
     "landau": {"regressor": "state", "normalise": 0.0, "sigma": 0.0, "bounds": "none", "feedforward": 0.0},
 }
-
-
-class _One:
-    """The kernel's primitives for one controller: per-row values are floats, vectors (4,) arrays."""
-    mv = staticmethod(np.ndarray.dot)                              # matrix times each row's vector (BLAS)
-    sv = staticmethod(operator.mul)                                # each row's value times its vector
-    div = staticmethod(operator.truediv)                           # each row's vector over its value
-    idle = staticmethod(operator.not_)                             # no row selected: a term can be skipped
-    value = float                                                  # a design constant as a per-row value
-
-    @staticmethod
-    def dot(a, b):                                                 # each row's a . b (BLAS)
-        return float(a.dot(b))
-
-    z = staticmethod(operator.itemgetter(2))                       # each row's z entry
-
-    @staticmethod
-    def minus_z(v, s):                                             # v - [0, 0, s, 0], each row
-        v = v.copy()
-        v[2] -= s
-        return v
-
-    @staticmethod
-    def clip(v, lo, hi):                                           # per-row values within [lo, hi]
-        return min(max(v, lo), hi)
-
-    @staticmethod
-    def pick(mask, a, b):                                          # a where mask, else b (values or vectors)
-        return a if mask else b
-
-    pick_rows = pick
-
-    @staticmethod
-    def keep(mask, new, old):                                      # (K_x, K_u, k_b): new where mask, else old
-        return new if mask else old
-
-    @staticmethod
-    def saturate(k, u):                                            # the fin command within the fin limit
-        return min(max(u, -k.fin_limit_rad), k.fin_limit_rad)
-
-
-class _Many(_One):
-    """The kernel's primitives over a batch: per-row values (n,), vectors (n, 4); sums in a fixed order."""
-    mv = staticmethod(matvec)
-    dot = staticmethod(rowdot)
-
-    @staticmethod
-    def sv(s, v):
-        return s[:, None] * v
-
-    @staticmethod
-    def div(v, s):
-        return v / s[:, None]
-
-    @staticmethod
-    def z(v):
-        return v[:, 2]
-
-    @staticmethod
-    def minus_z(v, s):
-        v = v.copy()
-        v[:, 2] -= s
-        return v
-
-    @staticmethod
-    def clip(v, lo, hi):
-        return np.minimum(np.maximum(v, lo), hi)
-
-    pick = staticmethod(np.where)
-
-    @staticmethod
-    def pick_rows(mask, a, b):
-        return np.where(mask[:, None], a, b)
-
-    @staticmethod
-    def keep(mask, new, old):
-        return np.where(mask[:, None], new[0], old[0]), np.where(mask, new[1], old[1]), np.where(mask, new[2], old[2])
-
-    @staticmethod
-    def idle(mask):
-        return not mask.any()
-
-    value = staticmethod(np.asarray)
-
-    @staticmethod
-    def saturate(k, u):
-        return k.clip(u)  # NaN where u is not finite, for the caller to report
 
 
 def _law_constants(k, ops, box):
@@ -204,7 +116,7 @@ def _rates(k, ops, phi, um, y_e):
 
 
 def _law_step(k, ops, x, u_m):
-    """One control period of MRAC for ``k`` (an MRAC, or an MRACBatch with ``ops`` = _Many):
+    """One control period of MRAC for ``k`` (an MRAC, or an MRACBatch with ``ops`` = Many):
     the output error, the adaptation (integral law, projection, clips), the gains, the command,
     the reference model's update. Returns (u, u_sat)."""
     st, T = k.settings, k.period_s
@@ -286,7 +198,7 @@ class MRAC(Controller):
                 self.gain_box = design_box(model.A, model.B[:, 0], self.Kx0, st.actuator_tau_s, st.bounds_decay_per_s)
             except ValueError as e:
                 raise SettingsError(f"{self.name}: bounds = \"design\": {e}") from None
-        _law_constants(self, _One, self.gain_box)
+        _law_constants(self, One, self.gain_box)
         self.reset()
 
     def reset(self) -> None:
@@ -301,7 +213,7 @@ class MRAC(Controller):
     # -- the laws, also used by the Lyapunov test -------------------------------------------
     def output_error(self, x: np.ndarray, x_m: np.ndarray) -> float:
         """y_e = B^T P (x - x_m), the hyperstable block's scalar output."""
-        return output_error(self.loop, _One, x, x_m)
+        return output_error(self.loop, One, x, x_m)
 
     def adaptation_rates(self, x: np.ndarray, u_m: float, y_e: float):
         """(dK_x/dt, dK_u/dt, dk_b/dt) of the integral law at the present gains, with the robust terms
@@ -310,7 +222,7 @@ class MRAC(Controller):
             x = x.copy()
             x[2] -= u_m
             u_m = u_m if self._ff else 0.0
-        return _rates(self, _One, x, u_m, y_e)
+        return _rates(self, One, x, u_m, y_e)
 
     def lyapunov(self, x, x_m, kx, ku, kx_star, ku_star) -> float:
         """V = e^T P e + (K_x - K_x*) alpha^-1 (K_x - K_x*)^T + (K_u - K_u*)^2 / beta."""
@@ -326,7 +238,7 @@ class MRAC(Controller):
         nothing adapts once the vehicle holds the command (the state form's K_x[2] and K_u are driven
         apart by z ~ u_m, a direction no plant of the family needs: z is a pure integrator, so
         K_x[2] + K_u = 0 for all of them)."""
-        return _law_step(self, _One, x, depth_cmd_m)[0]
+        return _law_step(self, One, x, depth_cmd_m)[0]
 
     def reference_depth(self) -> float:
         return self.loop.z_m
@@ -356,7 +268,7 @@ class MRACBatch(ControllerBatch):
         self.loop = ReferenceLoopBatch([c.loop for c in controllers])
         self.alpha, self.alpha_p = self.stack("alpha"), self.stack("alpha_p")
         self.Kx0, self.Ku0 = self.stack("Kx0"), self.stack("Ku0")
-        _law_constants(self, _Many, self.stack("gain_box") if controllers[0].gain_box is not None else None)
+        _law_constants(self, Many, self.stack("gain_box") if controllers[0].gain_box is not None else None)
         self.reset()
 
     def reset(self):
@@ -369,7 +281,7 @@ class MRACBatch(ControllerBatch):
         self.kx, self.ku = self.Kx0.copy(), self.Ku0.copy()
 
     def control(self, t_s, x, depth_cmd_m):
-        return _law_step(self, _Many, x, depth_cmd_m)[1]
+        return _law_step(self, Many, x, depth_cmd_m)[1]
 
     def reference_depth(self):
         return self.loop.z_m

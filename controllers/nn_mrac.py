@@ -21,14 +21,12 @@ from __future__ import annotations
 
 import json
 import math
-import operator
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .base import Controller, ControllerBatch, DEFAULT_RATE_HZ, SettingsError, check_choice, check_nonnegative, check_positive
-from .mrac import _Many, _One
+from .base import Controller, ControllerBatch, DEFAULT_RATE_HZ, Many, One, SettingsError, check_choice, check_nonnegative, check_positive
 from .reference_loop import ReferenceLoop, ReferenceLoopBatch, command, output_error
 from .reference_model import reference_settings
 
@@ -47,31 +45,15 @@ def weights_path(model) -> Path:
 _SCALES = {n: FEATURE_SCALES[:n].copy() for n in (3, 6)}
 
 
-class _OneNN(_One):
-    """MRAC's scalar primitives (controllers/mrac.py), and the few more the network needs."""
-    cols = staticmethod(np.ndarray.tolist)     # the state's entries [w, q, z, theta]
-    stack = staticmethod(np.array)             # per-row values side by side: a vector
-    sqrt = staticmethod(math.sqrt)
-    every = staticmethod(bool)                 # every row selected
-
-
-class _ManyNN(_Many):
-    """MRAC's batched primitives, and the same few more."""
-    cols = staticmethod(operator.attrgetter("T"))
-    stack = staticmethod(np.column_stack)
-    sqrt = staticmethod(np.sqrt)
-    every = staticmethod(np.all)
-
-
 def _features(ops, x, z_m, u_m, n_in):
     """xi = [z, z_m - z, u_m] (inputs "paper"), then [w, q, theta] ("paper+state"), over the scales."""
-    c = ops.cols(x)
+    c = ops.columns(x)
     z = c[2]
     return ops.stack((z, z_m - z, u_m) if n_in == 3 else (z, z_m - z, u_m, c[0], c[1], c[3])) / _SCALES[n_in]
 
 
 def features(x: np.ndarray, z_m: float, u_m: float, n_in: int) -> np.ndarray:
-    return _features(_OneNN, x, z_m, u_m, n_in)
+    return _features(One, x, z_m, u_m, n_in)
 
 
 def _hidden(k, ops, xi):
@@ -91,8 +73,8 @@ def _law_constants(k):
 
 
 def _law_step(k, ops, x, u_m):
-    """One control period of NN-MRAC for ``k`` (an NNMRAC with ``ops`` = _OneNN, or an NNMRACBatch
-    with _ManyNN): the output error, the network's output, the online law (eq. 26, normalised,
+    """One control period of NN-MRAC for ``k`` (an NNMRAC with ``ops`` = One, or an NNMRACBatch
+    with Many): the output error, the network's output, the online law (eq. 26, normalised,
     projected, frozen while the fin saturates under saturation = "freeze"), the command, the
     reference loop's update. Returns (u, u_sat)."""
     st, T = k.settings, k.period_s
@@ -184,18 +166,18 @@ class NNMRAC(Controller):
         self.saturated = False
 
     def hidden_output(self, xi: np.ndarray) -> np.ndarray:
-        return _hidden(self, _OneNN, xi)
+        return _hidden(self, One, xi)
 
     def weight_rate(self, h: np.ndarray, y_e: float) -> np.ndarray:
         """Eq. (26) for u_nn = +w^T h and e = x - x_m: dw/dt = -Gamma h y_e (:func:`_weight_rate`)."""
-        return _weight_rate(self, _OneNN, h, y_e)
+        return _weight_rate(self, One, h, y_e)
 
     def lyapunov(self, e: np.ndarray, w_tilde: np.ndarray) -> float:
         """Eq. (27): V = 1/2 e^T P e + 1/2 w~^T Gamma^-1 w~."""
         return float(0.5 * e @ self.P @ e + 0.5 * w_tilde @ w_tilde / self.settings.gamma)
 
     def _step(self, t_s, x, depth_cmd_m):
-        return _law_step(self, _OneNN, x, depth_cmd_m)[0]
+        return _law_step(self, One, x, depth_cmd_m)[0]
 
     def reference_depth(self) -> float:
         return self.loop.z_m
@@ -205,7 +187,7 @@ class NNMRAC(Controller):
         return self.Kx0.copy(), 0.0
 
     def telemetry(self) -> dict[str, float]:
-        return _telemetry(self, _OneNN)
+        return _telemetry(self, One)
 
     @classmethod
     def batch(cls, controllers):
@@ -235,13 +217,13 @@ class NNMRACBatch(ControllerBatch):
         self.saturated = np.zeros(self.n, dtype=bool)
 
     def control(self, t_s, x, depth_cmd_m):
-        return _law_step(self, _ManyNN, x, depth_cmd_m)[1]
+        return _law_step(self, Many, x, depth_cmd_m)[1]
 
     def reference_depth(self):
         return self.loop.z_m
 
     def telemetry(self):
-        return _telemetry(self, _ManyNN)
+        return _telemetry(self, Many)
 
 
 def load_weights(path: Path, model, inputs: str, owner: str):

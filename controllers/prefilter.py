@@ -19,7 +19,7 @@ def _filter_step(k, ops, depth_cmd_m):
     """The reference depth at this sample (returned), then the filter's state one period on (sums in
     controllers.base.matvec's order)."""
     k.cmd_f = ops.entry(k.x_f, 2)
-    k.x_f = matvec(k.phi, k.x_f) + ops.scale(k.gam, depth_cmd_m)
+    k.x_f = matvec(k.phi, k.x_f) + ops.sv(depth_cmd_m, k.gam)
     return k.cmd_f
 
 

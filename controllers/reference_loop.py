@@ -3,7 +3,7 @@ sampled update and the actuator hedge.
 
 The reference loop's law is written once, in :func:`output_error` and :func:`advance`; the scalar
 controllers call them with their scalar primitives, the batches with their batched ones (``ops``:
-controllers/mrac.py's ``_One`` and ``_Many``, or a subclass). :class:`ReferenceLoop` (one design) and
+controllers.base's ``One`` and ``Many``). :class:`ReferenceLoop` (one design) and
 :class:`ReferenceLoopBatch` (many, stacked) hold only the constants and the state.
 
 Over one sample T, with the fin lag tau and the modelled fin delta:

@@ -32,7 +32,7 @@ import pytest
 from scipy.linalg import expm
 
 from auv_sim.controllers import make_controller
-from auv_sim.controllers.mrac import _Many, _One
+from auv_sim.controllers.base import Many, One
 from auv_sim.controllers.reference_loop import ReferenceLoopBatch, advance, output_error
 from auv_sim.vehicle import linear
 from auv_sim.vehicle.linear_plant import LinearPlant
@@ -232,16 +232,16 @@ def test_the_reference_loop_follows_its_published_update(hedge_saturation, hedge
         x = rng.normal(0.0, [0.2, 0.1, 2.0, 0.2], (3, 4))
         u = rng.normal(0.0, 0.8 * lim, 3)
         u_sat = np.clip(u, -lim, lim)
-        ye_batch = output_error(batch, _Many, x)
+        ye_batch = output_error(batch, Many, x)
         z_before = [r.xm[2] for r in refs]
         for i, (lp, r) in enumerate(zip(loops, refs)):
-            ye = output_error(lp, _One, x[i])
+            ye = output_error(lp, One, x[i])
             ye_ref = sum(bps[i][j] * (x[i, j] - r.xm[j]) for j in range(4))
             worst = max(worst, abs(ye - ye_ref), abs(ye_batch[i] - ye_ref))
-            advance(lp, _One, float(um[i]), float(u[i]), float(u_sat[i]),
+            advance(lp, One, float(um[i]), float(u[i]), float(u_sat[i]),
                     hedge_saturation=hedge_saturation, hedge_lag=hedge_lag)
             r.step(float(um[i]), float(u[i]), float(u_sat[i]), hedge_saturation, hedge_lag)
-        advance(batch, _Many, um, u, u_sat, hedge_saturation=hedge_saturation, hedge_lag=hedge_lag)
+        advance(batch, Many, um, u, u_sat, hedge_saturation=hedge_saturation, hedge_lag=hedge_lag)
         for i, (lp, r) in enumerate(zip(loops, refs)):
             worst = max(worst, abs(lp.z_m - z_before[i]), abs(batch.z_m[i] - z_before[i]),
                         max(abs(a - b) for a, b in zip(lp.x_m, r.xm)),
