@@ -36,6 +36,7 @@ from auv_sim.controllers.base import Many, One
 from auv_sim.controllers.reference_loop import ReferenceLoopBatch, advance, output_error
 from auv_sim.vehicle import linear
 from auv_sim.vehicle.linear_plant import LinearPlant
+from lawcheck import outputs
 
 PLANT = linear.from_coefficients("prestero-table-9.3", scale={"hydrodynamic": 1.3})
 TOL = 1e-12
@@ -171,16 +172,7 @@ def worst_difference(settings, batched, duration_s=20.0):
     for k in range(int(round(duration_s / ctrls[0].period_s))):
         t, um = k * ctrls[0].period_s, command(k * ctrls[0].period_s)
         xs = np.array([p.x for p in plants])
-        if batch is not None:
-            us = batch.control(t, xs, np.full(len(ctrls), um))
-            tele, z_m = batch.telemetry(), batch.reference_depth()
-            got = [[us[i]] + [tele[n][i] for n in NAMES] + [z_m[i]] for i in range(len(ctrls))]
-        else:
-            got = []
-            for c, x in zip(ctrls, xs):
-                u = c.control(t, x, um)
-                tele = c.telemetry()
-                got.append([u] + [tele[n] for n in NAMES] + [c.reference_depth()])
+        got = outputs(ctrls, batch, t, xs, um, NAMES)
         for g, ref, plant in zip(got, refs, plants):
             u_r, signals = ref.step(plant.x, um)
             want = [u_r] + signals
