@@ -1,6 +1,8 @@
-"""What the reference-law tests read off a controller at each control step, one at a time or batched."""
+"""What the reference-law tests share: the published reference loop in floats (the references of
+MRAC and NN-MRAC both follow it), and what they read off a controller at each control step."""
 
 import numpy as np
+from scipy.linalg import expm
 
 
 def outputs(ctrls, batch, t_s: float, xs: np.ndarray, depth_cmd_m: float, names) -> list[list[float]]:
@@ -16,3 +18,37 @@ def outputs(ctrls, batch, t_s: float, xs: np.ndarray, depth_cmd_m: float, names)
         tele = c.telemetry()
         got.append([u] + [tele[n] for n in names] + [c.reference_depth()])
     return got
+
+
+def clip(v, lo, hi):
+    return min(max(v, lo), hi)
+
+
+def mv(m, v):
+    return [sum(m[i][j] * v[j] for j in range(len(v))) for i in range(len(m))]
+
+
+class ReferenceModel:
+    """The reference loop as published: x_m sampled exactly, hedged by the fin's saturation and lag."""
+
+    def __init__(self, am, bm, b, period_s, tau_s):
+        def sampled(col, corner=0.0):  # e^{[A_m col; 0 corner] T}: (A_d, its last column, corner)
+            big = np.zeros((5, 5))
+            big[:4, :4], big[:4, 4], big[4, 4] = am, col, corner
+            e = expm(big * period_s)
+            return e[:4, :4].tolist(), e[:4, 4].tolist(), float(e[4, 4])
+
+        self.ad, self.gm, _ = sampled(bm)   # x_m+ = A_d x_m + g_m u_m
+        _, self.gb, _ = sampled(b)          # saturation hedge: the fin not delivered over a sample
+        # lag hedge: int_0^T e^{A_m (T - s)} B e^{-s/tau} ds per unit fin error, and its decay e^{-T/tau}
+        _, self.glag, self.decay = sampled(b, -1.0 / tau_s) if tau_s > 0 else (None, [0.0] * 4, 0.0)
+        self.xm, self.fin = [0.0] * 4, 0.0
+
+    def step(self, um, u, u_sat, hedge_saturation, hedge_lag):
+        xm = [sum(self.ad[i][j] * self.xm[j] for j in range(4)) + self.gm[i] * um for i in range(4)]
+        if hedge_saturation and u_sat != u:   # moved by B (u_sat - u)
+            xm = [xm[i] + self.gb[i] * (u_sat - u) for i in range(4)]
+        if hedge_lag:                         # and by what the lagging fin did not deliver
+            xm = [xm[i] + self.glag[i] * (self.fin - u_sat) for i in range(4)]
+            self.fin = u_sat + (self.fin - u_sat) * self.decay
+        self.xm = xm

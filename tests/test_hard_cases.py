@@ -3,7 +3,6 @@ control grid, a diverged or closed plant that must not step, a damaged native-li
 bad arguments that must be refused with a message naming them."""
 
 import json
-import math
 import os
 import shutil
 import subprocess

@@ -14,12 +14,11 @@ by 0.19: its deviation form skipped the paper term unless alpha_p was nonzero.""
 
 import numpy as np
 import pytest
-from scipy.linalg import expm
 
 from auv_sim.controllers import make_controller
 from auv_sim.vehicle import linear
 from auv_sim.vehicle.linear_plant import LinearPlant
-from lawcheck import outputs
+from lawcheck import ReferenceModel, clip, mv, outputs
 
 DESIGN = linear.from_coefficients("prestero-table-9.3")
 PLANT = linear.from_coefficients("prestero-table-9.3", scale={"hydrodynamic": 1.3})
@@ -44,10 +43,6 @@ CASES = {
 }
 
 
-def clip(v, lo, hi):
-    return min(max(v, lo), hi)
-
-
 class Reference:
     """The law as published, one controller, in floats."""
 
@@ -60,29 +55,14 @@ class Reference:
         self.alpha, self.alpha_p = c.alpha.tolist(), c.alpha_p.tolist()
         self.kx0, self.ku0 = [float(v) for v in c.Kx0], float(c.Ku0)
         self.box = None if c.gain_box is None else [float(v) for v in c.gain_box]
-        am, bm, T = c.ref.Am, c.ref.Bm[:, 0], self.T
-
-        def sampled(col, corner=0.0):  # e^{[A_m col; 0 corner] T}: (A_d, its last column, corner)
-            big = np.zeros((5, 5))
-            big[:4, :4], big[:4, 4], big[4, 4] = am, col, corner
-            e = expm(big * T)
-            return e[:4, :4].tolist(), e[:4, 4].tolist(), float(e[4, 4])
-
-        self.ad, self.gm, _ = sampled(bm)        # x_m+ = A_d x_m + g_m u_m
-        _, self.gb, _ = sampled(c.model.B[:, 0])  # saturation hedge: the fin not delivered over a sample
-        tau = st.actuator_tau_s                   # lag hedge: int e^{A_m (T - s)} B e^{-s/tau} ds, e^{-T/tau}
-        _, self.glag, self.decay = sampled(c.model.B[:, 0], -1.0 / tau) if tau > 0 else (None, [0.0] * 4, 0.0)
-        self.xm, self.fin, self.saturated = [0.0] * 4, 0.0, False
+        self.model = ReferenceModel(c.ref.Am, c.ref.Bm[:, 0], c.model.B[:, 0], self.T, st.actuator_tau_s)
+        self.saturated = False
         self.kxi, self.kui, self.kb = [0.0] * 4, 0.0, 0.0
-
-    @staticmethod
-    def mv(m, v):
-        return [sum(m[i][j] * v[j] for j in range(4)) for i in range(4)]
 
     def step(self, x, um):
         st, T, lim = self.st, self.T, self.lim
         x = [float(v) for v in x]
-        y = sum(self.bp[i] * (x[i] - self.xm[i]) for i in range(4))
+        y = sum(self.bp[i] * (x[i] - self.model.xm[i]) for i in range(4))
         adapt = abs(y) > st.dead_zone and not (st.saturation == "freeze" and self.saturated)
         deviation = st.regressor == "deviation"
         ff = st.feedforward if deviation else 0.0
@@ -91,7 +71,7 @@ class Reference:
         phi = [x[0], x[1], x[2] - um, x[3]] if deviation else x
         r = (um if ff else 0.0) if deviation else um
         if st.law == "integral" and adapt:
-            a_phi = self.mv(self.alpha, phi)
+            a_phi = mv(self.alpha, phi)
             dkx = [-y * a_phi[i] for i in range(4)]   # dK_x/dt = -y_e phi^T alpha
             dku = -st.beta * y * r                    # dK_u/dt = -beta y_e u_m
             dkb = -st.bias_gain * y                   # dk_b/dt = -gamma_b y_e
@@ -124,7 +104,7 @@ class Reference:
         ku = self.kui if deviation else self.ku0 + self.kui
         if adapt:                                     # proportional terms; "paper": alpha, beta are those
             for gain in [self.alpha_p] + ([self.alpha] if st.law == "paper" else []):
-                g_phi = self.mv(gain, phi)
+                g_phi = mv(gain, phi)
                 kx = [kx[i] - y * g_phi[i] for i in range(4)]
             if not deviation:
                 ku -= st.beta_p * y * um
@@ -133,14 +113,8 @@ class Reference:
         u = sum(kx[i] * phi[i] for i in range(4)) + ku * um + self.kb
         u_sat = clip(u, -lim, lim)
         self.saturated = u_sat != u
-        z_m = self.xm[2]
-        xm = [sum(self.ad[i][j] * self.xm[j] for j in range(4)) + self.gm[i] * um for i in range(4)]
-        if st.saturation == "hedge" and u_sat != u:   # the reference model moved by B (u_sat - u)
-            xm = [xm[i] + self.gb[i] * (u_sat - u) for i in range(4)]
-        if st.actuator_hedge:                         # and by what the lagging fin did not deliver
-            xm = [xm[i] + self.glag[i] * (self.fin - u_sat) for i in range(4)]
-            self.fin = u_sat + (self.fin - u_sat) * self.decay
-        self.xm = xm
+        z_m = self.model.xm[2]
+        self.model.step(um, u, u_sat, st.saturation == "hedge", st.actuator_hedge)
         k_u = -kx[2] + self.kui if deviation else ku
         return u_sat, kx + [k_u, self.kb, z_m]
 

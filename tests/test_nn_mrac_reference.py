@@ -29,14 +29,13 @@ import math
 
 import numpy as np
 import pytest
-from scipy.linalg import expm
 
 from auv_sim.controllers import make_controller
 from auv_sim.controllers.base import Many, One
 from auv_sim.controllers.reference_loop import ReferenceLoopBatch, advance, output_error
 from auv_sim.vehicle import linear
 from auv_sim.vehicle.linear_plant import LinearPlant
-from lawcheck import outputs
+from lawcheck import ReferenceModel, clip, mv, outputs
 
 PLANT = linear.from_coefficients("prestero-table-9.3", scale={"hydrodynamic": 1.3})
 TOL = 1e-12
@@ -55,40 +54,6 @@ CASES = {
     "offline": {"mode": "offline"},
     "no lag hedge, hedge at 5 deg": {"actuator_hedge": False, "saturation": "hedge", "fin_limit_deg": 5.0},
 }
-
-
-def clip(v, lo, hi):
-    return min(max(v, lo), hi)
-
-
-def mv(m, v):
-    return [sum(m[i][j] * v[j] for j in range(len(v))) for i in range(len(m))]
-
-
-class ReferenceModel:
-    """The reference loop as published: x_m sampled exactly, hedged by the fin's saturation and lag."""
-
-    def __init__(self, am, bm, b, period_s, tau_s):
-        def sampled(col, corner=0.0):  # e^{[A_m col; 0 corner] T}: (A_d, its last column, corner)
-            big = np.zeros((5, 5))
-            big[:4, :4], big[:4, 4], big[4, 4] = am, col, corner
-            e = expm(big * period_s)
-            return e[:4, :4].tolist(), e[:4, 4].tolist(), float(e[4, 4])
-
-        self.ad, self.gm, _ = sampled(bm)   # x_m+ = A_d x_m + g_m u_m
-        _, self.gb, _ = sampled(b)          # saturation hedge: the fin not delivered over a sample
-        # lag hedge: int_0^T e^{A_m (T - s)} B e^{-s/tau} ds per unit fin error, and its decay e^{-T/tau}
-        _, self.glag, self.decay = sampled(b, -1.0 / tau_s) if tau_s > 0 else (None, [0.0] * 4, 0.0)
-        self.xm, self.fin = [0.0] * 4, 0.0
-
-    def step(self, um, u, u_sat, hedge_saturation, hedge_lag):
-        xm = [sum(self.ad[i][j] * self.xm[j] for j in range(4)) + self.gm[i] * um for i in range(4)]
-        if hedge_saturation and u_sat != u:   # moved by B (u_sat - u)
-            xm = [xm[i] + self.gb[i] * (u_sat - u) for i in range(4)]
-        if hedge_lag:                         # and by what the lagging fin did not deliver
-            xm = [xm[i] + self.glag[i] * (self.fin - u_sat) for i in range(4)]
-            self.fin = u_sat + (self.fin - u_sat) * self.decay
-        self.xm = xm
 
 
 class Reference:
