@@ -912,15 +912,24 @@ for _file, _text in (("campaign.json", "{not json"), ("campaign.json", ""), ("ca
             return succeeds(p)  # a command that does not need the file may go on
 
 
-@case("campaign stores", "resume after the base scenario was edited: refused or redone")
-def _edited_base(c: Ctx) -> Verdict:
+def _run_then_edit_base(c: Ctx, name: str):
+    """A campaign on a copy of the base scenario, run to the end into c.tmp / "o", then that copy
+    edited: (the spec, None), or (None, the first run's verdict) if the first run failed."""
     scen = c.tmp / "base.toml"
     shutil.copy(c.f.scenario, scen)
-    spec = c.f.spec("edb", scenario=str(scen))
+    spec = c.f.spec(name, scenario=str(scen))
     first = _camp(c, spec=spec)
     if first.rc != 0:
-        return succeeds(first)
+        return None, succeeds(first)
     scen.write_text(scen.read_text().replace("size_m = 2.0", "size_m = 3.0"))
+    return spec, None
+
+
+@case("campaign stores", "resume after the base scenario was edited: refused or redone")
+def _edited_base(c: Ctx) -> Verdict:
+    spec, failed = _run_then_edit_base(c, "edb")
+    if failed:
+        return failed
     (c.tmp / "o" / "results.parquet").unlink(missing_ok=True)
     p = _camp(c, spec=spec)
     v = _common(p)
@@ -945,13 +954,9 @@ def _edited_spec_run(c: Ctx) -> Verdict:
 
 @case("report and replay", "replay after the base scenario was edited says it differs")
 def _replay_edited(c: Ctx) -> Verdict:
-    scen = c.tmp / "base.toml"
-    shutil.copy(c.f.scenario, scen)
-    spec = c.f.spec("edr", scenario=str(scen))
-    first = _camp(c, spec=spec)
-    if first.rc != 0:
-        return succeeds(first)
-    scen.write_text(scen.read_text().replace("size_m = 2.0", "size_m = 3.0"))
+    spec, failed = _run_then_edit_base(c, "edr")
+    if failed:
+        return failed
     p = c.r.run(c.r.cli("campaign", "replay", c.tmp / "o", "1"))
     v = _common(p)
     if v:
