@@ -15,17 +15,20 @@ def is_plain_name(name: str) -> bool:
     return isinstance(name, str) and NAME_PATTERN.fullmatch(name) is not None and ".." not in name
 
 
-def read_named(name_or_path: "str | Path", folder: Path, kind: str, error: type[Exception]) -> tuple[dict, Path]:
-    """The decoded document and its path: a ``.toml`` path as given, otherwise ``folder/NAME.toml``.
-    Unknown names, missing or unreadable files, non-UTF-8 text and malformed TOML raise ``error``
-    naming the file."""
+def named_path(name_or_path: "str | Path", folder: Path) -> Path:
+    """Where a name or path points: a ``.toml`` path as given, otherwise ``folder/NAME.toml``."""
     p = Path(name_or_path)
-    if p.suffix != ".toml":
+    return p if p.suffix == ".toml" else folder / f"{name_or_path}.toml"
+
+
+def read_named(name_or_path: "str | Path", folder: Path, kind: str, error: type[Exception]) -> tuple[dict, Path]:
+    """The decoded document and its path (:func:`named_path`). Unknown names, missing or unreadable
+    files, non-UTF-8 text and malformed TOML raise ``error`` naming the file."""
+    p = named_path(name_or_path, folder)
+    if Path(name_or_path).suffix != ".toml" and (not is_plain_name(str(name_or_path)) or not p.is_file()):
         known = ", ".join(sorted(q.stem for q in folder.glob("*.toml")))
-        if not is_plain_name(str(name_or_path)) or not (folder / f"{name_or_path}.toml").is_file():
-            raise error(f"unknown {kind} {str(name_or_path)!r} (give a name or a path ending in .toml); "
-                        f"known: {known}")
-        p = folder / f"{name_or_path}.toml"
+        raise error(f"unknown {kind} {str(name_or_path)!r} (give a name or a path ending in .toml); "
+                    f"known: {known}")
     try:
         text = p.read_bytes().decode("utf-8")
         return tomllib.loads(text), p

@@ -46,7 +46,7 @@ import numpy as np
 
 from .. import campaigns
 from ..common.errors import InputError
-from ..common.tomldata import is_plain_name, read_named
+from ..common.tomldata import is_plain_name, named_path, read_named
 from ..common.version import VERSION
 from .scenario import load, merged
 
@@ -148,9 +148,8 @@ def _base(name: str):
     """The base scenario, parsed once while its file is unchanged (each episode builds on it)."""
     from .scenario import SCENARIO_DIR
 
-    p = Path(name) if name.endswith(".toml") else SCENARIO_DIR / f"{name}.toml"
     try:
-        st = p.stat()
+        st = named_path(name, SCENARIO_DIR).stat()
         return _base_cached(name, st.st_mtime_ns, st.st_size)
     except OSError:
         return load(name)  # names the problem
