@@ -14,11 +14,9 @@ import numpy as np
 
 from ..common import arguments as arg
 from ..common.errors import InputError
-from ..common.interrupts import deferred_signals, raise_if_interrupted
 from ..vehicle.coefficients import RATED_DEPTH_M
 from ..vehicle.linear import zoh, zoh_response
 from ..vehicle.openloop import step_count
-from ..vehicle.plant import PlantDiverged
 from .signals import DepthCommand, Disturbances
 
 # Where runs start unless told otherwise (m below the surface, NED): within the 10-20 m the evaluation
@@ -145,83 +143,77 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
     whole number of control periods the last period is partial and the command computed at its start
     is held over the steps left (:func:`control_steps`).
 
-    One plant call per control period (the plant logs every physics step into a preallocated
-    array); the named signals are derived from that log once, at the end."""
+    The engine's batch of one (:func:`engine.run_episodes`), stepped by the controller's own
+    ``control``: one plant call per control period (the plant logs every physics step into a
+    preallocated array); the named signals are derived from that log once, at the end."""
+    from .engine import plant_batch, run_episodes
+
     check_loop_arguments(plant, controller, command, disturbances, envelope, start_depth_m, initial)
     dt = plant.timestep_s
     n_sub = control_substeps(controller.period_s, dt)
     n = step_count(duration_s, dt)
-    n_ctrl = control_steps(n, n_sub)
-    raw = np.empty((n + 1, plant.LOG_WIDTH))
-    u_log = np.full(n_ctrl, np.nan)  # the controller's command, held over its period
-    ref_log = np.full(n_ctrl, np.nan)
-    tele_rows: list[dict[str, float]] = []  # the controller's telemetry, one dict per control step
     apply_sine_input(plant, disturbances)
-    logged, j = 0, 0  # rows fully written, control steps taken
-    lo = hi = 0.0  # lowest and highest depth commanded so far (relative to the start)
-    depth_plane, advance, control, measure = plant.depth_plane, plant.stepper(raw), controller.control, disturbances.measure
-    telemetry, reference_depth = controller.telemetry, controller.reference_depth
-    quiet = disturbances.is_quiet()
+    ep = run_episodes(plant_batch([plant], n + 1), controller, [command], n, n_sub, disturbances=[disturbances],
+                      starts_m=[start_depth_m], initials=[initial], envelopes=[envelope], progress=progress)
+    res = episode_result(ep, 0, command, reference, start_depth_m, controller.fin_limit_rad)
+    err = ep.error(0)
+    if err is not None:
+        err.partial = res
+        raise err
+    if ep.interrupted is not None:
+        raise RunInterrupted(res, getattr(ep.interrupted, "exit_status", 130), res.note) from None
+    return res
 
-    def result(rows: int, complete: bool = True, note: str = "") -> RunResult:
-        keys = list(tele_rows[0]) if tele_rows else []
-        tele = {k: np.array([r.get(k, np.nan) for r in tele_rows] + [np.nan] * (n_ctrl - len(tele_rows)))
-                for k in keys}
-        return _result(plant, raw[:rows], u_log, ref_log, tele, n_sub, n, command, reference, dt, start_depth_m,
-                       controller.fin_limit_rad, complete, note)
 
-    try:
-        # a diverging run is reported by its own error; numpy's overflow warnings would only be noise
-        with deferred_signals(), np.errstate(over="ignore", invalid="ignore"):
-            plant.reset(depth_m=start_depth_m, **(initial or {}))
-            controller.reset()
-            disturbances.reset()
-            plant.log_state(raw[0])
-            logged = 1
-            k = 0
-            while True:
-                row = raw[k]
-                t = float(row[0])
-                w, q, z, theta = depth_plane(row)
-                cmd = float(command(t))
-                dz = z - start_depth_m
-                if not math.isfinite(w + q + dz + theta + cmd):
-                    raise ClosedLoopDiverged(f"non-finite state or command at t = {t:.3f} s: "
-                                             f"[w q z theta] = {[w, q, dz, theta]}, command {cmd}")
-                x = np.array((w, q, dz, theta))
-                u = control(t, x if quiet else measure(x, t), cmd)
-                u_log[j] = u
-                ref = reference_depth()
-                if ref is not None:
-                    ref_log[j] = ref
-                tele_rows.append(telemetry())
-                j += 1
-                lo, hi = min(lo, cmd), max(hi, cmd)
-                if k == n:
-                    break
-                if left_envelope(plant, raw, logged, command, start_depth_m, envelope, theta, z, dz, lo, hi):
-                    break
-                raise_if_interrupted()
-                m = n_sub if k + n_sub <= n else n - k
-                advance(u, k + 1, m)
-                k += m
-                logged = k + 1
-                if progress is not None:
-                    progress(m)
-            bad = _check_log(plant, raw[:logged], command, start_depth_m, envelope)
-            if bad is not None:
-                i, message, kind = bad
-                logged = i + 1
-                raise kind(message)
-    except LeftEnvelope as e:
-        raise type(e)(str(e), result(logged, False, str(e))) from None
-    except (PlantDiverged, ClosedLoopDiverged, FloatingPointError) as e:
-        raise ClosedLoopDiverged(str(e), result(logged, False, str(e))) from e
-    except KeyboardInterrupt as e:
-        status = getattr(e, "exit_status", 130)
-        note = str(e) or "interrupted"
-        raise RunInterrupted(result(logged, False, note), status, note) from None
-    return result(n + 1)
+def run_closed_loop_batch(plants, controllers, commands: list[DepthCommand], duration_s: float, *,
+                          disturbances: list[Disturbances], references: list, start_depths_m: list[float],
+                          initials: list[dict], envelopes: list[Envelope]) -> list:
+    """Run episode b (plant ``plants[b]``, controller ``controllers[b]``, ...) for ``duration_s``
+    through the engine (:func:`engine.run_episodes`), every vehicle stepped by one call a control
+    period and every controller by one vectorised step (``type(controllers[0]).batch``): the
+    plants have one timestep and the controllers one class with equal settings. Returns, per
+    episode, its RunResult or its ClosedLoopDiverged (``partial`` attached), what it gives alone;
+    an interrupt stops the whole batch (re-raised)."""
+    from .engine import plant_batch, run_episodes
+
+    dt = plants[0].timestep_s
+    n_sub = control_substeps(controllers[0].period_s, dt)
+    n = step_count(duration_s, dt)
+    cbatch = type(controllers[0]).batch(controllers)
+    for p, d in zip(plants, disturbances):
+        apply_sine_input(p, d)
+    ep = run_episodes(plant_batch(plants, n + 1), cbatch, commands, n, n_sub, disturbances=disturbances,
+                      starts_m=[float(z) for z in start_depths_m], initials=initials, envelopes=envelopes)
+    if ep.interrupted is not None:
+        raise ep.interrupted
+    out = []
+    for b, c in enumerate(controllers):
+        res = episode_result(ep, b, commands[b], references[b], float(start_depths_m[b]), c.fin_limit_rad)
+        err = ep.error(b)
+        if err is not None:
+            err.partial = res
+        out.append(res if err is None else err)
+    return out
+
+
+def episode_result(ep, b: int, command: DepthCommand, reference, start_depth_m: float, fin_limit_rad: float
+                   ) -> RunResult:
+    """Episode ``b``'s RunResult from what the engine ran (:class:`engine.Episodes`): its rows, and
+    the controller's log up to its last control step (NaN after, as the rows it never reached)."""
+    rows, steps, err = ep.rows(b), ep.steps(b), ep.error(b)
+    series = {key: v[:, b].copy() for key, v in ep.telemetry.items()}
+    u, ref = ep.u_log[:, b].copy(), ep.ref_log[:, b].copy()
+    for v in (*series.values(), u, ref):
+        v[steps:] = np.nan
+    if err is not None:
+        complete, note = False, str(err)
+    elif ep.interrupted is not None:
+        complete, note = False, str(ep.interrupted) or "interrupted"
+    else:
+        complete, note = True, ""
+    plant = ep.plants.plants[b]
+    return _result(plant, np.ascontiguousarray(ep.plants.rows(b, rows)), u, ref, series, ep.n_sub, ep.n_steps,
+                   command, reference, plant.timestep_s, start_depth_m, fin_limit_rad, complete, note)
 
 
 # How much wider than the envelope's pitch limit :func:`left_envelope`'s quick test is: its pitch

@@ -137,7 +137,7 @@ def run_scenarios(scenarios: list[Scenario], *, batch: bool = True,
     """Run many scenarios, in order (recordings where ``record_paths`` names them). With ``batch``,
     those that can share a batched loop (the native nonlinear plant, one controller class with
     equal settings, one timestep and duration) run together through
-    :func:`batch_loop.run_closed_loop_batch`: an episode's result is then the same whatever batch it
+    :func:`closed_loop.run_closed_loop_batch`: an episode's result is then the same whatever batch it
     is in (tested bit for bit), and agrees with :func:`run_scenario` to rounding; the rest run one
     at a time through :func:`run_scenario`. ``with_margins=False`` skips the adapted-loop margins
     (a few ms per change of gains; campaigns skip them)."""
@@ -179,7 +179,7 @@ def _batch_key(sc: Scenario):
 
 
 def _run_batch(scenarios: list[Scenario], record_paths: list, with_margins: bool = True) -> list[Experiment]:
-    from .batch_loop import run_closed_loop_batch
+    from .closed_loop import run_closed_loop_batch
 
     parts = [_prepare(sc) for sc in scenarios]
     plants = [p.plant for p in parts]

@@ -150,10 +150,9 @@ def library() -> ctypes.CDLL:
     lib.auv_step.restype = ctypes.c_int
     lib.auv_step.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, ctypes.c_double,
                              ctypes.c_void_p, ctypes.c_void_p]
-    lib.auv_step_batch.restype = ctypes.c_int
-    lib.auv_step_batch.argtypes = [ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int,
-                                   ctypes.c_void_p, ctypes.c_void_p, ctypes.c_int, ctypes.c_void_p, ctypes.c_void_p,
-                                   ctypes.c_char_p]
+    lib.auv_batch_size.restype = ctypes.c_int
+    for name in ("auv_batch_advance", "auv_batch_decode"):  # (batch, row, steps): no argtypes, the fastest call
+        getattr(lib, name).restype = ctypes.c_int
     lib.auv_warning_size.restype = ctypes.c_int
     lib.auv_set_python_hook.argtypes = [ctypes.c_void_p]
     lib.auv_set_python_hook.restype = None

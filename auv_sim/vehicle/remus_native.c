@@ -248,27 +248,88 @@ int auv_step(const mjModel* m, mjData* d, int n, mjtNum fin_cmd, mjtNum* log, mj
   return step_rows(m, d, n, fin_cmd, log, (size_t)(3 + m->nq + m->nv), last_good);
 }
 
-/* Many vehicles (each its own model and data, so each its own coefficients), n steps each, in one
- * call: the batched closed loop. Vehicle b (only where active[b]) gets fin_cmd[b] and logs step i at
- * log + (i * nb + b) * width, i.e. a log laid out [step][vehicle][width]; last_good[b] as in
- * auv_step. done[b] receives its number of good steps. Returns the number of vehicles that
- * stopped short (0 when all went well); MuJoCo's warning for such a vehicle is kept in
- * warnings + b * AUV_WARNING_SIZE. The arithmetic per vehicle is auv_step's. */
+/* Many vehicles (each its own model and data, so each its own coefficients) stepped in one call: the
+ * closed loop's plant (auv_sim/vehicle/batch.py binds every argument once per run, so a control period
+ * costs one call of three arguments). Vehicle b (only where active[b]) gets fin_cmd[b] and logs step i
+ * at log + (i * nb + b) * width, a log laid out [step][vehicle][width]; last_good[b] as in auv_step.
+ * After the steps, each vehicle's last row is decoded into state[b] = [w, q, z - start[b], theta] (the
+ * controller's input, RemusPlant.depth_plane's arithmetic) and flag[b] says what the loop must look at:
+ * AUV_SHORT (it stopped short: done[b] < n, MuJoCo's warning kept in warnings + b * AUV_WARNING_SIZE),
+ * AUV_NONFINITE (its decoded state is not finite) or AUV_OUTSIDE (a row of the call may be outside its
+ * envelope: envelope[b] = [max pitch, max depth error, surface, lo, hi], lo and hi the depths commanded
+ * so far, relative to the start; the loop confirms it exactly). The arithmetic per vehicle is auv_step's. */
 #define AUV_WARNING_SIZE 256
+enum { AUV_SHORT = 1, AUV_NONFINITE = 2, AUV_OUTSIDE = 4 };
+typedef struct {
+  int nb, width, rows;
+  const mjModel* const* m;
+  mjData* const* d;
+  const int* active;
+  const mjtNum* fin_cmd;
+  mjtNum* log;
+  mjtNum* const* last_good;
+  int* done;
+  char* warnings;
+  const mjtNum* start;
+  const mjtNum* envelope;
+  mjtNum* state;
+  int* flag;
+} auv_batch;
+
 int auv_warning_size(void) { return AUV_WARNING_SIZE; }
-int auv_step_batch(int nb, const mjModel* const* m, mjData* const* d, const int* active, int n,
-                   const mjtNum* fin_cmd, mjtNum* log, int width, mjtNum* const* last_good, int* done,
-                   char* warnings) {
-  int short_ = 0;
+int auv_batch_size(void) { return (int)sizeof(auv_batch); }
+
+/* Vehicle b's raw row decoded into out (flags as above; the envelope test is a quick superset of the
+ * loop's own, which confirms it). */
+static int decode(const auv_batch* B, int b, const mjtNum* row, mjtNum* out) {
+  mjtNum w0 = row[4], x = row[5], y = row[6], z = row[7], vx = row[8], vy = row[9], vz = row[10];
+  mjtNum s = 2.0 * (w0 * y - x * z);
+  s = s < 1.0 ? s : 1.0; /* Python's min(1.0, s) then max(-1.0, .) */
+  s = s > -1.0 ? s : -1.0;
+  out[0] = 2.0 * (x * z + w0 * y) * vx + 2.0 * (y * z - w0 * x) * vy + (1.0 - 2.0 * (x * x + y * y)) * vz;
+  out[1] = row[12];
+  out[2] = row[3] - B->start[b];
+  out[3] = asin(s);
+  if (!isfinite(out[0] + out[1] + out[2] + out[3])) return AUV_NONFINITE;
+  const mjtNum* e = B->envelope + 5 * (size_t)b;
+  mjtNum dz = out[2];
+  if (fabs(out[3]) > e[0] || e[3] - dz > e[1] || dz - e[4] > e[1] || (e[2] != 0 && row[3] < 0.0)) return AUV_OUTSIDE;
+  return 0;
+}
+
+/* Decode every active vehicle's row ``row`` (the state a run starts from); returns the number flagged. */
+int auv_batch_decode(const auv_batch* B, int row) {
+  if (row < 0 || row >= B->rows) return -2;
+  int flagged = 0;
+  for (int b = 0; b < B->nb; b++)
+    if (B->active[b])
+      flagged += (B->flag[b] = decode(B, b, B->log + ((size_t)row * B->nb + b) * B->width, B->state + 4 * (size_t)b)) != 0;
+  return flagged;
+}
+
+/* n steps of every active vehicle logged into rows first_row ..; returns the number of vehicles
+ * flagged, -1 (nothing stepped) where mjcb_passive is not auv_passive (someone replaced it: the
+ * hydrodynamics would not run), -2 where the rows are outside the log. */
+int auv_batch_advance(const auv_batch* B, int first_row, int n) {
+  if (mjcb_passive != auv_passive) return -1;
+  if (first_row < 0 || n < 0 || first_row > B->rows - n) return -2;
+  int nb = B->nb, width = B->width, flagged = 0;
   for (int b = 0; b < nb; b++) {
-    if (!active[b]) { done[b] = 0; continue; }
-    done[b] = step_rows(m[b], d[b], n, fin_cmd[b], log ? log + (size_t)b * width : NULL, (size_t)nb * width,
-                        last_good[b]);
-    if (done[b] < n) {
-      short_++;
-      strncpy(warnings + (size_t)b * AUV_WARNING_SIZE, last_warning, AUV_WARNING_SIZE - 1);
-      warnings[(size_t)b * AUV_WARNING_SIZE + AUV_WARNING_SIZE - 1] = 0;
+    if (!B->active[b]) { B->done[b] = 0; B->flag[b] = 0; continue; }
+    mjtNum* log = B->log + ((size_t)first_row * nb + b) * width;
+    B->done[b] = step_rows(B->m[b], B->d[b], n, B->fin_cmd[b], log, (size_t)nb * width, B->last_good[b]);
+    if (B->done[b] < n) {
+      B->flag[b] = AUV_SHORT;
+      flagged++;
+      strncpy(B->warnings + (size_t)b * AUV_WARNING_SIZE, last_warning, AUV_WARNING_SIZE - 1);
+      B->warnings[(size_t)b * AUV_WARNING_SIZE + AUV_WARNING_SIZE - 1] = 0;
+    } else {
+      int f = 0; /* every row's envelope test; the state (and its finiteness) of the last row */
+      mjtNum tmp[4];
+      for (int i = 0; i < n - 1; i++) f |= decode(B, b, log + (size_t)i * nb * width, tmp) & AUV_OUTSIDE;
+      if (n > 0) f |= decode(B, b, log + (size_t)(n - 1) * nb * width, B->state + 4 * (size_t)b);
+      flagged += (B->flag[b] = f) != 0;
     }
   }
-  return short_;
+  return flagged;
 }
