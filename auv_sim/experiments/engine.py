@@ -110,6 +110,12 @@ def plant_batch(plants: list, rows: int):
     return SteppedPlants(plants, rows)
 
 
+def envelope_row(env: Envelope) -> tuple:
+    """``env`` as a plant batch's quick test reads it: [max pitch (rad, widened by PITCH_SLACK_RAD), max
+    depth error (m), surface, lo, hi] with lo = hi = 0 (m from the start: nothing commanded yet)."""
+    return env.max_pitch_rad - PITCH_SLACK_RAD, env.max_depth_error_m, float(env.surface), 0.0, 0.0
+
+
 @dataclass
 class Episodes:
     """What :func:`run_episodes` ran: the plants' logs, the controller's log per control step and
@@ -279,8 +285,7 @@ def run_episodes(plants, controller, commands: list[DepthCommand], n_steps: int,
                 d.reset()
             controller.reset()
             plants.start[:] = starts_m
-            plants.envelope[:] = [(e.max_pitch_rad - PITCH_SLACK_RAD, e.max_depth_error_m, float(e.surface), 0.0, 0.0)
-                                  for e in envelopes]
+            plants.envelope[:] = [envelope_row(e) for e in envelopes]
             lo, hi = (0.0, 0.0) if single else (plants.envelope[:, 3], plants.envelope[:, 4])
             flagged = plants.log_state(0)
             step, hold, commands_at, sense, control, extend = (plants.step, ops.hold, ops.commands, ops.sense,

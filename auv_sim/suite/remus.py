@@ -24,9 +24,11 @@ current              60 s     depth_step in a constant current: horizontal, 0-0.
 
 An episode ends early, with discount 0 and reward 0, where the plant diverges or the vehicle leaves
 the scenario's ``[envelope]`` (mrac-step's: within 10 m of the depths commanded so far, pitch within
-+-60 deg, below the surface): by the closed loop's own check (:func:`closed_loop.left_envelope`) at
-every physics step, so at the physics step where ``auv-sim run`` of the same scenario ends, with its
-status and message (``physics.failure`` = "<status>: <message>", as an Experiment's ``error``).
++-60 deg, below the surface): by the engine's checks (the plant batch's quick test of every physics
+row, confirmed by :func:`closed_loop.left_envelope`), so at the physics step where ``auv-sim run``
+of the same scenario ends, with its status and message (``physics.failure`` = "<status>:
+<message>", as an Experiment's ``error``). The plant steps, logs and decodes through the engine's
+plant batch (:func:`engine.plant_batch`), and the observation is the state it decoded.
 
 The action is one finite stern-plane angle (rad) of shape (1,): another shape, a non-number or a
 NaN/inf is refused (ValueError); an angle beyond the fin limit is clipped to it and counted in
@@ -48,16 +50,13 @@ from dm_control.suite import base
 from dm_control.utils import containers, rewards
 from dm_env import specs
 
-from ..experiments.closed_loop import (
-    ClosedLoopDiverged,
-    Envelope,
-    apply_sine_input,
-    left_envelope,
-)
+from ..experiments.closed_loop import ClosedLoopDiverged, Envelope, apply_sine_input, left_envelope
+from ..experiments.engine import envelope_row, plant_batch
 from ..experiments.experiment import Prepared, _prepare, build_plant
 from ..experiments.scenario import Scenario, load
 from ..experiments.signals import DepthCommand
-from ..vehicle.plant import PlantDiverged, RemusPlant
+from ..vehicle.batch import SHORT
+from ..vehicle.plant import RemusPlant
 
 CONTROL_TIMESTEP_S = 0.02
 BASE_SCENARIO = "mrac-step"
@@ -68,11 +67,13 @@ SUITE = containers.TaggedTasks()
 
 
 class Physics(mujoco.Physics):
-    """A RemusPlant as a dm_control Physics (one MjData shared by both). ``step`` is the plant's native
-    step with the held stern-plane command, logged as the closed loop logs it (the plant's stepper
-    writing raw rows into one preallocated array); ``reset`` keeps the plant's inputs (fin settings,
-    heading hold, current, sinusoid). ``history()`` gives every physics step since the last reset;
-    ``actions_clipped`` counts the actions beyond the fin limit since then (clipped to it)."""
+    """A RemusPlant as a dm_control Physics (one MjData shared by both). ``step`` is the engine's
+    plant step (:func:`engine.plant_batch` of one: the native batch's single C call, which logs
+    the raw rows into one preallocated array, decodes the controller's state and flags the rows
+    that may be outside the envelope) with the held stern-plane command; ``reset`` keeps the
+    plant's inputs (fin settings, heading hold, current, sinusoid). ``history()`` gives every
+    physics step since the last reset; ``actions_clipped`` counts the actions beyond the fin
+    limit since then (clipped to it)."""
 
     @classmethod
     def from_plant(cls, plant, initial: dict, start_depth_m: float, new_plant=None) -> "Physics":
@@ -80,22 +81,30 @@ class Physics(mujoco.Physics):
         build) is what :meth:`copy` needs."""
         physics = cls.__new__(cls)
         physics.plant, physics.initial, physics.start_depth_m = plant, dict(initial), start_depth_m
-        physics.new_plant = new_plant
-        physics._log(np.empty((1024, plant.LOG_WIDTH)))
+        physics.new_plant, physics.plants = new_plant, None
         physics._begin()
+        physics._log(1024)
         physics.__init__(wrapper.MjData(plant.data))
         return physics
 
-    def _log(self, raw: np.ndarray) -> None:
-        self._raw, self._advance = raw, self.plant.stepper(raw)
+    def _log(self, rows: int, source=None) -> None:
+        """A plant batch of ``rows`` log rows holding the rows logged so far (in ``source``, else in the
+        current batch) and the quick test's envelope."""
+        old = source if source is not None else self.plants
+        self.plants, self.capacity = plant_batch([self.plant], rows), rows
+        self.plants.start[0] = self.start_depth_m
+        if old is not None:
+            self.plants.rows(0, self.rows)[:] = old.rows(0, self.rows)
+            self.plants.envelope[:], self.plants.state[:] = old.envelope, old.state
 
     def _begin(self) -> None:
         """The episode's bookkeeping at its start: no failure, no clip, fin command 0, nothing logged
-        (``rows``: rows logged; ``checked``: rows the task has checked; ``lo``/``hi``: the depths
-        commanded over those, relative to the start; ``decoded``: the task's decoding of the last
-        row, None until it decodes it)."""
+        (``rows``: rows logged; ``checked``: rows the task has checked; ``flagged``: whether a row
+        since then may be outside the envelope; ``lo``/``hi``: the depths commanded over the
+        checked rows, relative to the start; ``decoded``: the task's view of the last row, None
+        until it is taken)."""
         self.failure, self.actions_clipped, self._fin_cmd = "", 0, 0.0
-        self.rows, self.checked, self.lo, self.hi, self.decoded = 0, 0, 0.0, 0.0, None
+        self.rows, self.checked, self.flagged, self.lo, self.hi, self.decoded = 0, 0, 0, 0.0, 0.0, None
 
     def copy(self, share_model: bool = False) -> "Physics":
         """An independent Physics in this one's state: a fresh plant (``new_plant``) given this plant's
@@ -110,10 +119,10 @@ class Physics(mujoco.Physics):
         mj.mj_copyData(plant.data, plant.model, self.plant.data)
         plant._last_good[:] = self.plant._last_good
         other = type(self).from_plant(plant, self.initial, self.start_depth_m, self.new_plant)
-        other._log(self._raw.copy())
-        for key in ("failure", "actions_clipped", "_fin_cmd", "rows", "checked", "lo", "hi"):
+        for key in ("failure", "actions_clipped", "_fin_cmd", "rows", "checked", "flagged", "lo", "hi"):
             setattr(other, key, getattr(self, key))
-        return other  # (decoded stays None: the copy decodes its own current state)
+        other._log(self.capacity, self.plants)
+        return other  # (decoded stays None: the copy takes its own view of its current state)
 
     def set_control(self, control_value) -> None:
         self._fin_cmd = float(np.asarray(control_value, dtype=float).reshape(-1)[0])
@@ -121,7 +130,8 @@ class Physics(mujoco.Physics):
     def reset(self, keyframe_id=None) -> None:
         self.plant.reset(depth_m=self.start_depth_m, **self.initial)
         self._begin()
-        self.plant.log_state(self._raw[0])
+        self.plants.envelope[0, 3:] = 0.0
+        self.flagged = self.plants.log_state(0)
         self.rows = 1
 
     def after_reset(self) -> None:
@@ -130,21 +140,23 @@ class Physics(mujoco.Physics):
     def step(self, nstep: int = 1) -> None:
         if self.failure:
             return  # the episode is over; the environment resets on its next step
-        if self.rows + nstep > len(self._raw):
-            raw = np.empty((2 * (self.rows + nstep), self.plant.LOG_WIDTH))
-            raw[:self.rows] = self._raw[:self.rows]
-            self._log(raw)
+        if self.rows + nstep > self.capacity:
+            self._log(2 * (self.rows + nstep))
         self.decoded = None
-        try:
-            self._advance(self._fin_cmd, self.rows, nstep)
-        except PlantDiverged as e:
-            self.failure = f"diverged: {e}"
+        plants = self.plants
+        plants.fin_cmd[0] = self._fin_cmd
+        with plants:
+            flagged = plants.step(self.rows, nstep)
+        if flagged and plants.flag[0] & SHORT:
+            (err,) = plants.failures().values()
+            self.failure = f"diverged: {err}"
             last = self.plant._last_good  # back to the last finite state, so observations stay finite
             nq = self.plant.model.nq
             self.data.qpos[:], self.data.qvel[:] = last[1:1 + nq], last[1 + nq:]
             self.data.time = last[0]
             self.plant.forward()
             return  # as the closed loop: the failing period's rows are not logged
+        self.flagged |= flagged
         self.rows += nstep
 
     def raw_row(self) -> np.ndarray:
@@ -155,7 +167,15 @@ class Physics(mujoco.Physics):
 
     def history(self) -> dict[str, np.ndarray]:
         """Named signals (RemusPlant.signals) at the physics rate since the last reset."""
-        return self.plant.signals(self._raw[:self.rows].copy())
+        return self.plant.signals(self.plants.rows(0, self.rows).copy())
+
+
+def _body_terms(row: np.ndarray) -> tuple[float, float, float]:
+    """(u (m/s), roll (rad), heading (rad)) of one raw row: RemusPlant.signals' formulas, in floats."""
+    qw, qx, qy, qz, vx, vy, vz = row[4:11].tolist()
+    r00, r10, r20 = 1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy + qw * qz), 2 * (qx * qz - qw * qy)
+    r21, r22 = 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy)
+    return r00 * vx + r10 * vy + r20 * vz, math.atan2(r21, r22), math.atan2(r10, r00)
 
 
 class DepthTask(base.Task):
@@ -182,6 +202,7 @@ class DepthTask(base.Task):
         self.command = self.scenario.command
         self.draw(physics)
         apply_sine_input(physics.plant, self.scenario.disturbance)
+        physics.plants.envelope[0] = envelope_row(self.envelope)
         physics.reset()
         super().initialize_episode(physics)
 
@@ -213,46 +234,55 @@ class DepthTask(base.Task):
         super().after_step(physics)
 
     def check(self, physics: Physics) -> None:
-        """The envelope at every physics row logged since the last check, by the loop's own check
-        (:func:`closed_loop.left_envelope`, with the depths commanded so far at the physics rate);
-        at the first row outside, ``physics.failure`` = "<status>: <message>". Each row is decoded
-        once (:meth:`decode`); the last one's decoding is kept in ``physics.decoded`` for the
-        observation and the reward."""
-        raw, start, env, command, plant = physics._raw, physics.start_depth_m, self.envelope, self.command, physics.plant
-        lo, hi, decoded = physics.lo, physics.hi, physics.decoded
+        """The envelope at every physics row logged since the last check, as the engine checks it: the
+        plant batch's quick test flags the rows that may be outside, and only then the loop's own
+        test (:func:`closed_loop.left_envelope`, with the depths commanded so far at the physics
+        rate) looks at each of them; at the first row outside, ``physics.failure`` =
+        "<status>: <message>". The depths commanded (``lo``, ``hi``) go back to the quick test."""
+        plants, command, lo, hi = physics.plants, self.command, physics.lo, physics.hi
+        raw = plants.rows(0, physics.rows)
+        exact = physics.flagged and not physics.failure
         for r in range(physics.checked, physics.rows):
-            decoded = self.decode(raw[r])
-            _, _, _, z, theta, cmd = decoded
+            cmd = float(command(raw.item(r, 0)))
             lo, hi = min(lo, cmd), max(hi, cmd)
-            if physics.failure:
-                continue
-            try:
-                found = left_envelope(plant, raw, r + 1, command, start, env, theta, z, z - start, lo, hi)
-            except ClosedLoopDiverged as e:
-                physics.failure = f"{e.status}: {e}"
-                continue
-            if found is not None:
-                physics.failure = f"{found[2].status}: {found[1]}"
-        physics.checked, physics.lo, physics.hi, physics.decoded = physics.rows, lo, hi, decoded
+            if exact and not physics.failure:
+                self._exact(physics, raw, r, lo, hi)
+        physics.checked, physics.flagged, physics.lo, physics.hi = physics.rows, 0, lo, hi
+        plants.envelope[0, 3], plants.envelope[0, 4] = lo, hi
 
-    def decode(self, row: np.ndarray) -> tuple:
-        """(row, w, q, z, theta, command) of a raw row: the controller's input as the closed loop
-        decodes it (``RemusPlant.depth_plane``) and the command at the row's time."""
-        w, q, z, theta = RemusPlant.depth_plane(row)
-        return row, w, q, z, theta, float(self.command(float(row[0])))
+    def _exact(self, physics: Physics, raw: np.ndarray, r: int, lo: float, hi: float) -> None:
+        _, _, z, theta = RemusPlant.depth_plane(raw[r])
+        start = physics.start_depth_m
+        try:
+            found = left_envelope(physics.plant, raw, r + 1, self.command, start, self.envelope, theta, z, z - start,
+                                  lo, hi)
+        except ClosedLoopDiverged as e:
+            physics.failure = f"{e.status}: {e}"
+            return
+        if found is not None:
+            physics.failure = f"{found[2].status}: {found[1]}"
 
     def _decoded(self, physics: Physics) -> tuple:
-        """The decoding of the current state: the last logged row, checked; after a divergence (the
-        failing period is not logged) the last finite state the plant went back to."""
+        """(row, w, q, z, theta, command) of the current state, the rows checked first: the last logged
+        row and the controller's input as the engine decoded it, and the command at the row's
+        time; before the first reset, and after a divergence (the failing period is not logged),
+        the plant's current state (after a divergence: the last finite state it went back to)."""
         if physics.checked != physics.rows:
             self.check(physics)
         if physics.decoded is None:
-            physics.decoded = self.decode(physics.raw_row())
+            if not physics.rows or physics.failure.startswith("diverged"):  # nothing logged, or rows dropped
+                row = physics.raw_row()
+                w, q, z, theta = RemusPlant.depth_plane(row)
+            else:
+                row = physics.plants.rows(0, physics.rows)[-1]
+                w, q, dz, theta = physics.plants.state[0].tolist()
+                z = row.item(3)
+            physics.decoded = row, w, q, z, theta, float(self.command(row.item(0)))
         return physics.decoded
 
     def get_observation(self, physics: Physics) -> collections.OrderedDict:
         row, w, q, z, theta, cmd = self._decoded(physics)
-        s = physics.plant.signals(row[None, :])
+        u, roll, heading = _body_terms(row)
         depth = z - physics.start_depth_m
         obs = collections.OrderedDict()
         obs["depth_error_m"] = np.array(depth - cmd)
@@ -263,10 +293,10 @@ class DepthTask(base.Task):
         obs["pitch_rad"] = np.array(theta)
         obs["w_mps"] = np.array(w)
         obs["q_rad_s"] = np.array(q)
-        obs["u_mps"] = np.array(float(s["u"][0]))
-        obs["fin_rad"] = np.array(float(row[-1]))
-        obs["roll_rad"] = np.array(float(s["phi"][0]))
-        obs["heading_rad"] = np.array(float(s["psi"][0]))
+        obs["u_mps"] = np.array(u)
+        obs["fin_rad"] = np.array(row.item(-1))
+        obs["roll_rad"] = np.array(roll)
+        obs["heading_rad"] = np.array(heading)
         return obs
 
     def get_reward(self, physics: Physics) -> float:
@@ -275,7 +305,7 @@ class DepthTask(base.Task):
         row, _, _, z, _, cmd = self._decoded(physics)
         track = rewards.tolerance(z - physics.start_depth_m - cmd, bounds=(-DEPTH_BOUNDS_M, DEPTH_BOUNDS_M),
                                   margin=DEPTH_MARGIN_M, value_at_margin=0.1, sigmoid="gaussian")
-        effort = rewards.tolerance(float(row[-1]) / self.fin_limit_rad, margin=1.0, value_at_margin=0.0,
+        effort = rewards.tolerance(row.item(-1) / self.fin_limit_rad, margin=1.0, value_at_margin=0.0,
                                    sigmoid="quadratic")
         return float(track * (4.0 + effort) / 5.0)
 
