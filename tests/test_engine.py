@@ -166,3 +166,18 @@ def test_a_scalar_controller_is_refused_for_many_episodes():
                             starts_m=[15.0] * 2, initials=[{}] * 2, envelopes=[Envelope()] * 2)
     for p in parts:
         p.plant.close()
+
+
+def test_the_one_row_decoder_is_the_signals_formulas():
+    """RemusPlant.surge_roll_heading (the suite's u, roll and heading) against RemusPlant.signals on
+    tumbled, drifting states: equal to rounding. Fails on a wrong sign or a swapped rotation entry."""
+    rng = np.random.default_rng(3)
+    with RemusPlant() as p:
+        for _ in range(20):
+            quat = rng.normal(size=4)
+            p.set_state(rng.normal(size=3), quat, rng.normal(size=3), rng.normal(size=3))
+            row = np.empty((1, p.LOG_WIDTH))
+            p.log_state(row[0])
+            s = p.signals(row)
+            np.testing.assert_allclose(p.surge_roll_heading(row[0]), (s["u"][0], s["phi"][0], s["psi"][0]),
+                                       rtol=1e-12, atol=1e-14)

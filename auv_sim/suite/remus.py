@@ -170,14 +170,6 @@ class Physics(mujoco.Physics):
         return self.plant.signals(self.plants.rows(0, self.rows).copy())
 
 
-def _body_terms(row: np.ndarray) -> tuple[float, float, float]:
-    """(u (m/s), roll (rad), heading (rad)) of one raw row: RemusPlant.signals' formulas, in floats."""
-    qw, qx, qy, qz, vx, vy, vz = row[4:11].tolist()
-    r00, r10, r20 = 1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy + qw * qz), 2 * (qx * qz - qw * qy)
-    r21, r22 = 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy)
-    return r00 * vx + r10 * vy + r20 * vz, math.atan2(r21, r22), math.atan2(r10, r00)
-
-
 class DepthTask(base.Task):
     """Track a depth command with the stern plane; the scenario gives plant, start and command, and
     the engine's preparation of it (:func:`experiment._prepare`: the objects ``auv-sim run`` runs)
@@ -282,7 +274,7 @@ class DepthTask(base.Task):
 
     def get_observation(self, physics: Physics) -> collections.OrderedDict:
         row, w, q, z, theta, cmd = self._decoded(physics)
-        u, roll, heading = _body_terms(row)
+        u, roll, heading = RemusPlant.surge_roll_heading(row)
         depth = z - physics.start_depth_m
         obs = collections.OrderedDict()
         obs["depth_error_m"] = np.array(depth - cmd)

@@ -580,6 +580,15 @@ class RemusPlant:
         return w, q, depth, theta
 
     @staticmethod
+    def surge_roll_heading(row: np.ndarray) -> tuple[float, float, float]:
+        """(u (m/s), phi (rad), psi (rad)) of one raw log row in floats: :meth:`signals`' formulas for
+        one row, without its ~35 NumPy calls (the suite's observation)."""
+        qw, qx, qy, qz, vx, vy, vz = row[4:11].tolist()
+        r00, r10, r20 = 1 - 2 * (qy * qy + qz * qz), 2 * (qx * qy + qw * qz), 2 * (qx * qz - qw * qy)
+        r21, r22 = 2 * (qy * qz + qw * qx), 1 - 2 * (qx * qx + qy * qy)
+        return r00 * vx + r10 * vy + r20 * vz, math.atan2(r21, r22), math.atan2(r10, r00)
+
+    @staticmethod
     def signals(raw: np.ndarray) -> dict[str, np.ndarray]:
         """Named signals (SNAME, SI) of raw log rows, vectorised: t, x, y, z, phi, theta, psi, u, v, w,
         p, q, r, fin_cmd, fin and quat ([w x y z], body to NED)."""
