@@ -1,4 +1,7 @@
-"""The closed loop: a controller at its own fixed rate, zero-order hold, on either plant.
+"""The closed loop's entry points, outcomes and checks: a controller at its own fixed rate, zero-order
+hold, on any plant. :func:`run_closed_loop` (one run) and :func:`run_closed_loop_batch` (many)
+are thin wrappers over the one engine (:func:`engine.run_episodes`); here are what they share
+with it: the envelope and its checks, the errors, and the result built from the engine's log.
 
 Pure computation: returns a :class:`RunResult`; on divergence, on leaving the envelope or on an
 interrupt (SIGINT/SIGTERM, taken between two physics steps) it raises with the partial result of
