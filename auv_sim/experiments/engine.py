@@ -253,15 +253,16 @@ def run_episodes(plants, controller, commands: list[DepthCommand], n_steps: int,
     ep = Episodes(plants, n, n_sub, np.full((n_ctrl, nb), np.nan), np.full((n_ctrl, nb), np.nan), {})
     u_col, ref_col, tele, cols = ops.column(ep.u_log), ops.column(ep.ref_log), ep.telemetry, {}
     active, flag, names, plant_list = plants.active, plants.flag, ops.names, plants.plants
-    live, times = [nb], [plants.rows(0, n + 1)[:, 0]]  # episodes running; the first one's clock (s) per row
+    live, times = nb, plants.rows(0, n + 1)[:, 0]  # episodes running; the first one's clock (s) at each row
     k = j = 0  # rows logged - 1, control steps taken
 
     def stop(b: int, err: ClosedLoopDiverged, rows: int) -> None:
+        nonlocal live, times
         ep.ended[int(b)] = (err, rows, j)
         active[b], flag[b] = 0, 0
-        live[0] -= 1
-        if live[0]:
-            times[0] = plants.rows(int(np.flatnonzero(active)[0]), n + 1)[:, 0]
+        live -= 1
+        if live:
+            times = plants.rows(int(np.flatnonzero(active)[0]), n + 1)[:, 0]
 
     def outside(b: int, lo, hi) -> None:
         """The exact envelope test at row k of an episode the plant flagged (closed_loop.left_envelope)."""
@@ -292,13 +293,13 @@ def run_episodes(plants, controller, commands: list[DepthCommand], n_steps: int,
                                                                 ops.control, ops.extend)
             telemetry, reference_depth = controller.telemetry, controller.reference_depth
             while True:
-                t = times[0].item(k)
+                t = times.item(k)
                 cmd = commands_at(t)
                 if flagged:
                     for b in np.flatnonzero(flag & NONFINITE):
                         stop(b, ClosedLoopDiverged(f"non-finite state or command at t = {t:.3f} s: [w q z theta] = "
                                                    f"{plants.state[b].tolist()}, command {ops.entry(cmd, b)}"), k + 1)
-                    if not live[0]:
+                    if not live:
                         break
                 x = sense(t)
                 u, bad = control(t, x, cmd)
@@ -315,12 +316,12 @@ def run_episodes(plants, controller, commands: list[DepthCommand], n_steps: int,
                     col[j] = v
                 j += 1
                 lo, hi = extend(lo, hi, cmd)
-                if k == n or not live[0]:
+                if k == n or not live:
                     break
                 if flagged:
                     for b in np.flatnonzero(flag & OUTSIDE):
                         outside(b, lo, hi)
-                    if not live[0]:
+                    if not live:
                         break
                 raise_if_interrupted()
                 m = n_sub if k + n_sub <= n else n - k
@@ -332,7 +333,7 @@ def run_episodes(plants, controller, commands: list[DepthCommand], n_steps: int,
                 k += m
                 if progress is not None:
                     progress(m)
-            for b in np.flatnonzero(active) if live[0] else ():
+            for b in np.flatnonzero(active) if live else ():
                 try:
                     found = _check_log(plant_list[b], plants.rows(b, k + 1), commands[b], starts_m[b], envelopes[b])
                 except ClosedLoopDiverged as e:

@@ -267,7 +267,7 @@ class DepthTask(base.Task):
                 w, q, z, theta = RemusPlant.depth_plane(row)
             else:
                 row = physics.plants.rows(0, physics.rows)[-1]
-                w, q, dz, theta = physics.plants.state[0].tolist()
+                w, q, _, theta = physics.plants.state[0].tolist()
                 z = row.item(3)
             physics.decoded = row, w, q, z, theta, float(self.command(row.item(0)))
         return physics.decoded
