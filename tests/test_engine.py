@@ -181,3 +181,17 @@ def test_the_one_row_decoder_is_the_signals_formulas():
             s = p.signals(row)
             np.testing.assert_allclose(p.surge_roll_heading(row[0]), (s["u"][0], s["phi"][0], s["psi"][0]),
                                        rtol=1e-12, atol=1e-14)
+
+
+def test_a_scalar_only_controller_alone_in_a_batch_takes_the_one_path(spy):
+    """A batch of one whose controller has no batch of its own is stepped by the controller's own
+    control (floats), with the bits of its single run."""
+    model = design_model(load("pid-step"))
+    command = DepthCommand(size_m=2.0, time_s=0.5)
+    with RemusPlant() as p:
+        (r,) = run_closed_loop_batch([p], [ScalarPID(model)], [command], 4.0, disturbances=[load("pid-step").disturbance],
+                                     references=[None], start_depths_m=[15.0], initials=[{}], envelopes=[Envelope()])
+        alone = run_closed_loop(p, ScalarPID(model), command, 4.0, start_depth_m=15.0)
+    assert spy == [(PlantBatch, True, 1)] * 2
+    np.testing.assert_array_equal(alone["z"], r["z"])
+    assert alone.telemetry.keys() == r.telemetry.keys()

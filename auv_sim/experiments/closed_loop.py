@@ -177,12 +177,16 @@ def run_closed_loop_batch(plants, controllers, commands: list[DepthCommand], dur
     plants have one timestep and the controllers one class with equal settings. Returns, per
     episode, its RunResult or its ClosedLoopDiverged (``partial`` attached), what it gives alone;
     an interrupt stops the whole batch (re-raised)."""
+    from auv_sim.controllers.base import LoopedBatch
+
     from .engine import plant_batch, run_episodes
 
     dt = plants[0].timestep_s
     n_sub = control_substeps(controllers[0].period_s, dt)
     n = step_count(duration_s, dt)
     cbatch = type(controllers[0]).batch(controllers)
+    if len(controllers) == 1 and isinstance(cbatch, LoopedBatch):
+        cbatch = controllers[0]  # a scalar-only controller alone: its own control, in floats (the same bits)
     for p, d in zip(plants, disturbances):
         apply_sine_input(p, d)
     ep = run_episodes(plant_batch(plants, n + 1), cbatch, commands, n, n_sub, disturbances=disturbances,
