@@ -82,18 +82,6 @@ def _count(text: str) -> int:
     return v
 
 
-def _workers(text: str) -> int:
-    from .experiments.campaign_workers import MAX_WORKERS
-
-    try:
-        v = int(text)
-    except ValueError:
-        v = 0
-    if not 1 <= v <= MAX_WORKERS:
-        raise argparse.ArgumentTypeError(f"expected an integer in 1..{MAX_WORKERS}, got {text!r}")
-    return v
-
-
 positive, nonnegative, finite = _number("positive"), _number("nonnegative"), _number("finite")
 
 
@@ -180,7 +168,7 @@ def _cmd_run(args) -> int:
               f"run of {sc.name}: this run did not write them ({'they failed, see below' if files.failed else 'not asked for'}), "
               "and a run's files are replaced as a set",
               file=sys.stderr)
-    print(f"scenario {sc.name}: {sc.controller['name']} on the {sc.plant['kind']} plant "
+    print(f"scenario {sc.name}: {sc.controller.name} on the {sc.plant.kind} plant "
           f"({exp.result.meta['coefficients']}), designed on {exp.result.meta['design']}; "
           f"{exp.result['t'][-1]:g} of {sc.duration_s:g} s simulated in {exp.seconds:.1f} s")
     print(format_metrics_table([(sc.name, exp.metrics, exp.error)]))
@@ -409,7 +397,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("target", help="run: the spec (name in campaigns/ or a .toml path); report, replay: the folder")
     c.add_argument("episode", nargs="?", type=_count, default=None, help="replay: the episode index")
     c.add_argument("--out", type=out_path, default=None, help="run: the campaign folder (default runs/campaign-NAME)")
-    c.add_argument("--workers", type=_workers, default=None,
+    c.add_argument("--workers", type=int, default=None,  # its range: campaign_workers.check_workers
                    help="run: worker processes, at most the usable CPUs and the chunks (default: the usable CPUs)")
     c.add_argument("--backend", choices=["local", "ray"], default="local",
                    help="run: local worker processes, or Ray (pip install -e \".[ray]\")")

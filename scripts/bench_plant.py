@@ -78,8 +78,9 @@ else:  # the closed loop alone, built the way run_scenario builds it (the same i
         from controllers.reference_model import reference_settings
     sc = S.load(what)
     model = design_model(sc)
-    settings = dict(sc.controller["settings"])
-    ctrl = make_controller(sc.controller["name"], model, settings)
+    ctl = sc.controller  # a typed table; a dict in a tree from before the typed scenarios
+    name, settings = (ctl["name"], dict(ctl["settings"])) if isinstance(ctl, dict) else (ctl.name, dict(ctl.settings))
+    ctrl = make_controller(name, model, settings)
     ref = reference_settings(ctrl.name, settings.get("reference")).build(model, ctrl.fin_limit_rad, ctrl.name)
     plant, initial = build_plant(sc)
     go = lambda: run_closed_loop(plant, ctrl, sc.command, 60.0, disturbances=sc.disturbance, reference=ref,

@@ -138,6 +138,12 @@ SCENARIO_BODIES = [  # (TOML after the [scenario] head, what the error must say)
     ("[plant]\nfin_limit_deg = 200.0\n", r"\[plant\] fin_limit_deg must be <= 30"),
     ("[plant]\nfin_time_constant_s = -0.1\n", r"fin_time_constant_s must be >= 0"),
     ("[plant]\ndesign = 5\n", r"\[plant\] design must be a string, got 5"),
+    ("[plant]\ninput_delay_s = -0.01\n", r"\[plant\] input_delay_s must be >= 0, got -0.01"),
+    ("[plant]\ninput_delay_s = 1.5\n", r"\[plant\] input_delay_s must be <= 1, got 1.5"),
+    ("[plant]\ninput_delay_s = inf\n", r"\[plant\] input_delay_s must be a finite number, got inf"),
+    ("[plant]\ninput_delay_s = '0.1'\n", r"\[plant\] input_delay_s must be a finite number, got '0.1'"),
+    ("[plant]\ninput_delay_s = 0.015\n", r"\[plant\] input_delay_s must be a whole number of physics steps "
+     r"\(\[scenario\] physics_timestep_s = 0.01 s\), got 0.015"),
     ("[controller]\nname = 'bang-bang'\n", r"\[controller\] unknown controller 'bang-bang'"),
     ("[controller]\nsettings = 'fast'\n", r"\[controller\] settings must be a table, got 'fast'"),
     ("[controller]\nname = 'mrac'\n[controller.settings]\nalpha_typo = 'big'\n", r"\[controller\] mrac: unknown setting\(s\) alpha_typo"),
@@ -267,4 +273,7 @@ def test_unusual_but_meaningful_values_are_allowed():
 
     sc = S.parse({"scenario": {"name": "odd"}, "plant": {"fin_time_constant_s": 0.0},
                   "disturbance": {"sine_amplitude_deg": -3.5}, "command": {"size_m": 0.0}})
-    assert sc.plant["fin_time_constant_s"] == 0.0 and sc.disturbance.sine_amplitude_deg == -3.5
+    assert sc.plant.fin_time_constant_s == 0.0 and sc.disturbance.sine_amplitude_deg == -3.5
+    delayed = S.parse({"scenario": {"name": "delayed", "physics_timestep_s": 0.02}, "plant": {"input_delay_s": 0.06}})
+    assert sc.plant.input_delay_s == 0.0 and delayed.plant.input_delay_s == 0.06  # 3 steps; 1 s is the most
+    assert S.parse({"scenario": {"name": "most"}, "plant": {"input_delay_s": 1}}).plant.input_delay_s == 1.0

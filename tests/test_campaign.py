@@ -72,7 +72,7 @@ def test_draws_come_from_each_episodes_seed_sequence(tmp_path):
     lag = [c.draws(i)[0]["plant.fin_time_constant_s"] for i in range(50)]
     assert 0.05 <= min(lag) and max(lag) <= 0.2
     sc, _ = c.episode_scenario(7, {"scenario": "lqr-step"})
-    assert sc.controller["name"] == "lqr" and sc.duration_s == 14.0 and sc.seed == c.draws(7)[1]
+    assert sc.controller.name == "lqr" and sc.duration_s == 14.0 and sc.seed == c.draws(7)[1]
 
 
 def test_rows_do_not_depend_on_workers_or_chunks(tmp_path):

@@ -217,7 +217,9 @@ def test_the_worker_count_is_capped_at_what_is_useful_and_said():
     assert W.useful_workers(1, 100) == (1, "")
     for bad in (0, -1, W.MAX_WORKERS + 1, 10**30, True, 2.0):
         with pytest.raises(C.InputError, match="--workers"):
-            W.useful_workers(bad, 10)
+            W.check_workers(bad)
+    W.check_workers(None)
+    W.check_workers(W.MAX_WORKERS)
 
 
 @pytest.mark.parametrize("value", ["0", "-3", "1e30", "99999999999999999999999999", "two"])

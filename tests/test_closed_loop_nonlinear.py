@@ -22,7 +22,7 @@ SINE = {"sine_amplitude_deg": 3.5, "sine_frequency_rad_s": 0.4, "sine_where": "f
 
 def linear_design_twin(sc):
     """The scenario on the linear plant of the controller's own design model."""
-    design = sc.plant["design"] if sc.plant["design"] != "auto" else sc.plant["coefficients"]
+    design = sc.plant.design if sc.plant.design != "auto" else sc.plant.coefficients
     return sc.with_changes(plant={"kind": "linear", "coefficients": design, "design": design,
                                   "overrides": {}, "scale": {}, "start": "level"})
 

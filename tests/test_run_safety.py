@@ -145,10 +145,10 @@ def test_with_changes_merges_nested_tables():
     (overshoot 1.6 % -> 263 %); it now merges them, and Replace replaces."""
     sc = S.load("mrac-step")
     merged = sc.with_changes(controller={"settings": {"alpha": 1.0}})
-    assert merged.controller["settings"] == {**sc.controller["settings"], "alpha": 1.0}
-    assert sc.controller["settings"]["saturation"] == "hedge"
+    assert merged.controller.settings == {**sc.controller.settings, "alpha": 1.0}
+    assert sc.controller.settings["saturation"] == "hedge"
     replaced = sc.with_changes(controller={"settings": S.Replace(alpha=1.0)})
-    assert replaced.controller["settings"] == {"alpha": 1.0}
+    assert replaced.controller.settings == {"alpha": 1.0}
 
 
 def test_saturation_time_counts_the_commanded_fin():

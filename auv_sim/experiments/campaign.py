@@ -191,11 +191,11 @@ def input_digests(c: Campaign) -> dict[str, str]:
     sets: set[str] = set()
     weights: set[str] = set()
     for base in c.bases:
-        sc = load(base)
+        sc = _base(base)
         out[f"base scenario {base}"] = _digest(sc.raw)
-        sets.update(x for x in (sc.plant["coefficients"], sc.plant["design"]) if x != "auto")
-        if sc.controller["settings"].get("weights") is not None:
-            weights.add(str(sc.controller["settings"]["weights"]))
+        sets.update(x for x in (sc.plant.coefficients, sc.plant.design) if x != "auto")
+        if sc.controller.settings.get("weights") is not None:
+            weights.add(str(sc.controller.settings["weights"]))
     # every shipped weights file: a [grid] or [vary] of the controller, the plant or its design can
     # reach any of them, and they are small
     from auv_sim.controllers.nn_mrac import WEIGHTS_DIR
@@ -375,10 +375,6 @@ def _check_space(c: Campaign, where: str) -> None:
     then with every key at its centre (grid: first value) and at the corners of the drawn numbers,
     must make a valid scenario and controller; an error names the key and the value. Distinct
     values one at a time, not the product: a 400 x 100 grid is 500 checks per base scenario."""
-    from ..vehicle.linear import from_coefficients
-    from .experiment import build_controller
-    from .scenario import design_coefficients
-
     keys = {k: [(f"value {i}", v) for i, v in enumerate(vals)] for k, vals in c.grid.items() if k != "scenario"}
     keys.update({k: _extremes(d) for k, d in c.vary.items()})
     centre: dict[str, Any] = {k: vals[0] for k, vals in c.grid.items() if k != "scenario"}
@@ -399,6 +395,6 @@ def _check_space(c: Campaign, where: str) -> None:
             try:
                 sc = c._scenario(base, values, 0, f"{c.name}-check")
                 if not what or any(not k.startswith(_PLANT_ONLY) for k in values):
-                    build_controller(sc, from_coefficients(design_coefficients(sc.plant)))
+                    sc.resolved.controller()  # designed once per base: the checks share its design
             except InputError as e:
                 raise CampaignError(f"{where}: {what + ', ' if what else ''}base scenario {base}: {e}") from None

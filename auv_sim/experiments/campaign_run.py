@@ -15,18 +15,13 @@ from ..common.errors import InputError
 from ..common.interrupts import deferred_signals, raise_if_interrupted
 from .campaign import Campaign
 from .campaign_store import Store
-from .campaign_workers import leave_signals_to_parent, signals_blocked, useful_workers
-
-
-def run_episode(campaign: Campaign, grid_index: int, episode: int) -> dict:
-    """One episode as a result row (metrics, not time histories); an interrupt propagates."""
-    return _run_chunk(campaign, [(grid_index, episode)])[0]
+from .campaign_workers import check_workers, leave_signals_to_parent, signals_blocked, useful_workers
 
 
 def _row(campaign: Campaign, grid_index: int, episode: int, sc, values: dict, exp) -> dict:
     point = campaign.grid_points()[grid_index]
     row = {"grid": grid_index, "episode": episode, "seed": sc.seed, **{f"grid.{k}": _cell(v) for k, v in point.items()},
-           **{f"vary.{k}": _cell(v) for k, v in values.items()}, "controller": sc.controller["name"]}
+           **{f"vary.{k}": _cell(v) for k, v in values.items()}, "controller": sc.controller.name}
     status = exp.status
     m = exp.metrics
     if status == "ok" and m is not None and not math.isfinite(m.settling_time_s):
@@ -162,6 +157,7 @@ def run_campaign(campaign: Campaign, out: Path, *, workers: int | None = None, c
     SIGINT, SIGTERM and SIGHUP stop it after storing what finished (:class:`Interrupted`)."""
     if backend not in ("local", "ray"):
         raise InputError(f"--backend {backend!r} unknown; use local or ray")
+    check_workers(workers)  # before the folder is touched
     if backend == "ray":  # refused before the folder is touched
         from .campaign_ray import check_address, check_ray
 

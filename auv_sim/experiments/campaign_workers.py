@@ -28,15 +28,21 @@ def usable_cpus() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def useful_workers(requested: int | None, n_chunks: int) -> tuple[int, str]:
-    """(workers, a note when fewer than requested): no more than the usable CPUs (more only
-    time-slice one core and multiply the memory) nor the chunks to run. ``None``: the usable CPUs."""
-    cpus = usable_cpus()
-    want = cpus if requested is None else requested
-    if isinstance(want, bool) or not isinstance(want, int) or not 1 <= want <= MAX_WORKERS:
+def check_workers(requested: int | None) -> None:
+    """Refuse a worker count that is not an integer in 1..MAX_WORKERS (None: the default)."""
+    if requested is not None and (isinstance(requested, bool) or not isinstance(requested, int)
+                                  or not 1 <= requested <= MAX_WORKERS):
         from ..common.errors import InputError
 
         raise InputError(f"--workers {requested!r}: expected an integer in 1..{MAX_WORKERS}")
+
+
+def useful_workers(requested: int | None, n_chunks: int) -> tuple[int, str]:
+    """(workers, a note when fewer than requested): no more than the usable CPUs (more only
+    time-slice one core and multiply the memory) nor the chunks to run. ``None``: the usable CPUs.
+    ``requested`` has passed :func:`check_workers`."""
+    cpus = usable_cpus()
+    want = cpus if requested is None else requested
     n = max(1, min(want, cpus, n_chunks))
     note = ""
     if requested is not None and n < requested:

@@ -7,12 +7,10 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-from ..common.errors import InputError
 from ..vehicle import linear
-from ..vehicle.actuator import FinConfig
 from . import metrics
 from .closed_loop import ClosedLoopDiverged, Envelope, RunInterrupted, RunResult, control_substeps, run_closed_loop
-from .scenario import Scenario, ScenarioError, design_coefficients, plant_coefficients
+from .scenario import Scenario, ScenarioError
 
 # Exit status of a run that diverged or left its envelope (bad input is 2, an interrupt 128 + signal).
 EXIT_RUN_FAILED = 1
@@ -35,63 +33,26 @@ class Experiment:
 
 
 def design_model(sc: Scenario) -> linear.LinearModel:
-    """The linear model the controller is designed on (see :func:`scenario.design_coefficients`)."""
-    return linear.from_coefficients(design_coefficients(sc.plant))
+    """The linear model the controller is designed on (resolved once: :class:`~.resolved.Resolved`)."""
+    return sc.resolved.design_model
 
 
 def build_plant(sc: Scenario):
-    cs = plant_coefficients(sc.plant)
-    lim = math.radians(sc.plant["fin_limit_deg"]) if sc.plant["fin_limit_deg"] else cs.fin_limit_rad
-    rate = sc.plant["fin_rate_limit_deg_s"]
-    fin = FinConfig(limit_rad=lim, time_constant_s=sc.plant["fin_time_constant_s"],
-                    rate_limit_rad_s=math.radians(rate) if rate else None)
-    if sc.plant["kind"] == "linear":
-        from ..vehicle.linear_plant import LinearPlant
-
-        return LinearPlant(linear.from_coefficients(cs), timestep_s=sc.physics_timestep_s, fin=fin), {}
-    from ..vehicle.plant import RemusPlant
-    from ..vehicle.heading import design as heading_design
-    from ..vehicle.trim import level_trim
-
-    backend = None if sc.plant["backend"] == "auto" else sc.plant["backend"]
-    plant = RemusPlant(cs, timestep_s=sc.physics_timestep_s, fin=fin,
-                       current_ned_mps=sc.disturbance.current_ned_mps, backend=backend)
-    if sc.plant["heading_hold"]:
-        plant.set_heading_hold(heading_design(cs))
-    initial = {}
-    if sc.plant["start"] == "trim":
-        t = level_trim(cs)
-        initial = {"u_mps": t.u_mps, "w_mps": t.w_mps, "theta_rad": t.theta_rad, "phi_rad": t.phi_rad,
-                   "fin_rad": max(-lim, min(lim, t.fin_rad))}
-    return plant, initial
+    """(a fresh plant of the scenario, its initial state)."""
+    r = sc.resolved
+    initial = r.initial
+    return r.plant(), initial
 
 
-def build_controller(sc: Scenario, model: linear.LinearModel):
-    """The scenario's controller designed on ``model`` and its reference model; setting errors name
-    the scenario file."""
-    from auv_sim.controllers import make_controller
-    from auv_sim.controllers.reference_model import InfeasibleSpecification, reference_settings
+def build_controller(sc: Scenario, model: linear.LinearModel | None = None):
+    """(a fresh controller of the scenario, its reference model): designed once on the scenario's
+    design model, or, given another ``model``, designed on that one; setting errors name the file."""
+    if model is None or model is sc.resolved.design_model:
+        r = sc.resolved
+        return r.controller(), r.reference
+    from .resolved import design_controller
 
-    settings = dict(sc.controller["settings"])
-    from_plant = bool(sc.plant["fin_limit_deg"]) and "fin_limit_deg" not in settings
-    if from_plant:
-        settings["fin_limit_deg"] = sc.plant["fin_limit_deg"]
-    try:
-        ctrl = make_controller(sc.controller["name"], model, settings)
-        reference = reference_settings(ctrl.name, settings.get("reference")).build(model, ctrl.fin_limit_rad,
-                                                                                   ctrl.name)
-        common = None
-        if sc.controller["prefilter"] == "reference":  # every controller the same filter: the design's default
-            common = reference_settings("prefilter", None).build(model, ctrl.fin_limit_rad, "prefilter")
-    except InfeasibleSpecification as e:
-        where = f"[plant] fin_limit_deg = {sc.plant['fin_limit_deg']:g}:" if from_plant else "[controller]"
-        raise ScenarioError(f"{sc.where}: {where} {e}") from None
-    except InputError as e:
-        raise ScenarioError(f"{sc.where}: [controller] {e}") from None
-    if common is not None:
-        from auv_sim.controllers.prefilter import Prefiltered
-
-        ctrl = Prefiltered(ctrl, common.Am, common.Bm)
+    ctrl, reference = design_controller(sc, model, sc.where)
     try:
         control_substeps(ctrl.period_s, sc.physics_timestep_s)
     except ValueError:
@@ -167,14 +128,14 @@ def run_scenarios(scenarios: list[Scenario], *, batch: bool = True,
 
 def _batch_key(sc: Scenario):
     """What episodes of one batch must share, or None where a scenario runs alone."""
-    if sc.plant["kind"] != "nonlinear" or sc.plant["backend"] == "numpy":
+    if sc.plant.kind != "nonlinear" or sc.plant.backend == "numpy":
         return None
     from ..vehicle import native
 
     if not native.available()[0]:
         return None
-    return (sc.controller["name"], sc.controller["prefilter"], repr(sorted(sc.controller["settings"].items())),
-            sc.plant["fin_limit_deg"],
+    return (sc.controller.name, sc.controller.prefilter, repr(sorted(sc.controller.settings.items())),
+            sc.plant.fin_limit_deg,
             sc.physics_timestep_s, int(round(sc.duration_s / sc.physics_timestep_s)))
 
 
@@ -212,11 +173,11 @@ class Prepared:
 
 
 def _prepare(sc: Scenario) -> Prepared:
-    model = design_model(sc)
-    ctrl, reference = build_controller(sc, model)
-    plant, initial = build_plant(sc)
-    env = Envelope(sc.envelope["max_depth_error_m"], math.radians(sc.envelope["max_pitch_deg"]))
-    return Prepared(model, ctrl, reference, plant, initial, env, float(sc.plant["start_depth_m"]))
+    """A run's objects from the scenario's resolution: a fresh controller and plant, the rest shared."""
+    r = sc.resolved
+    ctrl = r.controller()  # refused before a plant is built
+    initial = r.initial
+    return Prepared(r.design_model, ctrl, r.reference, r.plant(), initial, r.envelope, r.start_depth_m)
 
 
 def _finish(sc: Scenario, model, ctrl, plant, outcome, seconds: float, record_path: Path | None,
@@ -230,13 +191,13 @@ def _finish(sc: Scenario, model, ctrl, plant, outcome, seconds: float, record_pa
         res, error, status = outcome.partial, f"{outcome.status}: {outcome}", outcome.status
     else:
         res = outcome
-    res.meta.update(scenario=sc.name, controller=ctrl.name, plant=sc.plant["kind"],
+    res.meta.update(scenario=sc.name, controller=ctrl.name, plant=sc.plant.kind,
                     coefficients=plant.coefficients.name, design=model.source, status=status, error=error)
     history = {}
     if with_margins:
         from .loop_margins import margin_history, worst
 
-        history = margin_history(ctrl, model, res.telemetry, res["t"], sc.plant["fin_time_constant_s"])
+        history = margin_history(ctrl, model, res.telemetry, res["t"], sc.plant.fin_time_constant_s)
         res.telemetry.update(history)
     rec = None
     if record_path is not None:

@@ -1,87 +1,161 @@
-"""Scenarios as data: one TOML file each (auv_sim/scenarios/), validated like the coefficient sets."""
+"""Scenarios as data: one TOML file each (auv_sim/scenarios/), parsed into frozen, typed tables and
+validated like the coefficient sets. A table's keys, defaults and checks are its dataclass's fields
+(:func:`schema.key`); a new table is one dataclass and one field of :class:`Scenario`."""
 
 from __future__ import annotations
 
-import copy
+import dataclasses
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Mapping
+from typing import TYPE_CHECKING, Any, Mapping
 
 from ..common.arguments import of_type
 from ..common.errors import InputError
 from ..common.tomldata import is_plain_name, read_named
-from ..vehicle.coefficients import FIN_LIMIT_RANGE_DEG, RATED_DEPTH_M, CoefficientError, resolve
-from ..vehicle.linear import from_coefficients
-from .closed_loop import DEFAULT_START_DEPTH_M
-from .signals import WHERE, DepthCommand, Disturbances
+from ..vehicle.coefficients import FIN_LIMIT_RANGE_DEG, RATED_DEPTH_M
+from . import schema
+from .closed_loop import DEFAULT_START_DEPTH_M, Envelope
+from .schema import (FrozenTable, boolean, choice, integer, key, number, number_table, optional, positive,
+                     string, table, thawed)
+from .signals import DepthCommand, Disturbances
+
+if TYPE_CHECKING:
+    from .resolved import Resolved
 
 SCENARIO_DIR = Path(__file__).with_name("scenarios")
+# The longest run accepted, in physics steps: a run's time histories take about 200 bytes a step,
+# so this bounds one run's memory to about 200 MB (2.8 h at the default 10 ms).
+MAX_STEPS = 1_000_000
+MAX_TIMESTEP_S = 0.1
+MAX_INPUT_DELAY_S = 1.0  # [plant] input_delay_s: a delay beyond a second is a typo, not a vehicle
 
 
 class ScenarioError(InputError):
     """A scenario file is malformed; the message names the file, the table and the key."""
 
 
-# table -> {key: default}; anything else in a file is an error
-SCHEMA: dict[str, dict[str, Any]] = {
-    "scenario": {"name": None, "description": "", "duration_s": 40.0, "physics_timestep_s": 0.01, "seed": 0},
-    "plant": {"kind": "nonlinear", "coefficients": "prestero-appb", "scale": {}, "overrides": {}, "start": "trim",
-              "design": "auto", "fin_time_constant_s": 0.1, "fin_rate_limit_deg_s": None,
-              "fin_limit_deg": None, "backend": "auto", "heading_hold": True, "start_depth_m": DEFAULT_START_DEPTH_M},
-    "controller": {"name": "mrac", "settings": {}, "prefilter": "none"},
-    "command": {"kind": "step", "size_m": 2.0, "time_s": 0.0, "rate_m_s": 0.2, "steps": []},
-    "disturbance": {"sine_amplitude_deg": 0.0, "sine_frequency_rad_s": 0.4, "sine_where": "fin",
-                    "noise_depth_m": 0.0, "noise_pitch_deg": 0.0, "current_ned_mps": [0.0, 0.0, 0.0]},
-    # The run fails (exit status 1) when the vehicle leaves this envelope: further from the depth
-    # command than max_depth_error_m, or pitched beyond max_pitch_deg.
-    "envelope": {"max_depth_error_m": 10.0, "max_pitch_deg": 60.0},
-}
-# The longest run accepted, in physics steps: a run's time histories take about 200 bytes a step,
-# so this bounds one run's memory to about 200 MB (2.8 h at the default 10 ms).
-MAX_STEPS = 1_000_000
-MAX_TIMESTEP_S = 0.1
+def _plain_name(c, table_, key_, v):
+    if not is_plain_name(v):
+        c.fail(table_, key_, "must be a plain name (letters, digits, '.', '_', '+', '-'; it names the "
+               "output files)", v)
+    return v
+
+
+@dataclass(frozen=True)
+class PlantSpec:
+    """[plant]: the plant's kind and coefficient set (named set, then ``overrides`` in SI, then
+    ``scale`` by group), the set the controller is designed on (``design``: "auto" is the plant's
+    set without ``scale``), the fin actuator, the start and the heading hold."""
+
+    kind: str = key("nonlinear", choice("linear", "nonlinear"))
+    coefficients: str = key("prestero-appb", string)
+    scale: Mapping[str, float] = key({}, number_table)
+    overrides: Mapping[str, float] = key({}, number_table)
+    start: str = key("trim", choice("trim", "level"))
+    design: str = key("auto", string)
+    fin_time_constant_s: float = key(0.1, number(0))
+    fin_rate_limit_deg_s: float | None = key(None, optional(positive()))
+    fin_limit_deg: float | None = key(None, optional(number(FIN_LIMIT_RANGE_DEG[0], lo_open=True,
+                                                            hi=FIN_LIMIT_RANGE_DEG[1])))
+    backend: str = key("auto", choice("auto", "native", "numpy"))
+    heading_hold: bool = key(True, boolean)
+    start_depth_m: float = key(DEFAULT_START_DEPTH_M, number(0, hi=RATED_DEPTH_M))
+    # the delay between the controller's command and the fin (a whole number of physics steps);
+    # checked here, not yet applied by the plant
+    input_delay_s: float = key(0.0, number(0, hi=MAX_INPUT_DELAY_S))
+
+
+@dataclass(frozen=True)
+class ControllerSpec:
+    """[controller]: which controller, its settings (checked by the controller) and the prefilter."""
+
+    name: str = key("mrac", string)
+    settings: Mapping[str, Any] = key({}, table)
+    prefilter: str = key("none", choice("none", "reference"))
+
+
+@dataclass(frozen=True)
+class EnvelopeSpec:
+    """[envelope]: the run fails (exit status 1) when the vehicle is further from the depth command
+    than ``max_depth_error_m`` or pitched beyond ``max_pitch_deg``."""
+
+    max_depth_error_m: float = key(10.0, positive())
+    max_pitch_deg: float = key(60.0, positive(90.0))
+
+    def engine(self) -> Envelope:
+        """The closed loop's :class:`~.closed_loop.Envelope` of these values."""
+        return Envelope(self.max_depth_error_m, math.radians(self.max_pitch_deg))
+
+
+def _table(cls: type) -> Any:
+    """A field of :class:`Scenario` that is the TOML table of its name, of type ``cls``."""
+    return dataclasses.field(default_factory=cls, metadata={"table": cls})
 
 
 class Replace(dict):
     """A table for :meth:`Scenario.with_changes` that replaces the scenario's table instead of merging."""
 
 
-@dataclass
+@dataclass(frozen=True)
 class Scenario:
-    name: str
-    description: str
-    duration_s: float
-    physics_timestep_s: float
-    seed: int
-    plant: dict
-    controller: dict
-    command: DepthCommand
-    disturbance: Disturbances
-    envelope: dict
+    """A parsed scenario: the [scenario] table's keys, then one typed object per table. ``raw`` is the
+    document as parsed (defaults filled in), what :meth:`with_changes` merges into and what digests
+    of a scenario are taken over; :attr:`resolved` is everything derived from it, computed once."""
+
+    name: str = key(None, _plain_name)
+    description: str = key("", string)
+    duration_s: float = key(40.0, positive())
+    physics_timestep_s: float = key(0.01, positive(MAX_TIMESTEP_S))
+    seed: int = key(0, integer(0))
+    plant: PlantSpec = _table(PlantSpec)
+    controller: ControllerSpec = _table(ControllerSpec)
+    command: DepthCommand = _table(DepthCommand)
+    disturbance: Disturbances = _table(Disturbances)
+    envelope: EnvelopeSpec = _table(EnvelopeSpec)
     path: Path | None = None
-    raw: dict = field(default_factory=dict, repr=False)
+    raw: Mapping[str, Any] = dataclasses.field(default_factory=FrozenTable, repr=False)
 
     @property
     def where(self) -> str:
         """The scenario's file for error messages (or ``<scenario NAME>`` for one built in code)."""
         return str(self.path) if self.path else f"<scenario {self.name}>"
 
+    @property
+    def resolved(self) -> "Resolved":
+        """The scenario resolved (:class:`~.resolved.Resolved`): built once, kept on the scenario."""
+        r = self.__dict__.get("_resolved")
+        if r is None:
+            from .resolved import Resolved
+
+            r = self.__dict__["_resolved"] = Resolved(self, where=self.where)
+        return r
+
+    def __getstate__(self) -> dict:
+        return {k: v for k, v in self.__dict__.items() if k != "_resolved"}  # rebuilt where needed
+
     def with_changes(self, **tables: Mapping[str, Any]) -> "Scenario":
         """A copy with some keys changed, nested tables merged key by key:
         ``with_changes(controller={"settings": {"alpha": 1.0}})`` keeps the other settings. A
-        :class:`Replace` table replaces instead of merging."""
-        return parse(merged(self.raw, tables), self.path)
+        :class:`Replace` table replaces instead of merging. What the change leaves alone of the
+        resolution (the coefficient sets, the design...) is reused, not computed again."""
+        return parse(merged(self.raw, tables), self.path, previous=self)
+
+
+# table name -> its type, from the fields of Scenario ("scenario": Scenario's own keys)
+TABLES: dict[str, type] = {"scenario": Scenario, **{f.name: f.metadata["table"] for f in dataclasses.fields(Scenario)
+                                                     if "table" in f.metadata}}
+SCHEMA: dict[str, dict[str, Any]] = {name: schema.defaults(cls) for name, cls in TABLES.items()}
 
 
 def merged(base: Mapping[str, Any], changes: Mapping[str, Any]) -> dict:
     """``base`` with ``changes`` merged in recursively (a :class:`Replace` mapping replaces)."""
-    out = copy.deepcopy(dict(base))
-    for key, v in changes.items():
-        if isinstance(v, Mapping) and not isinstance(v, Replace) and isinstance(out.get(key), Mapping):
-            out[key] = merged(out[key], v)
+    out = thawed(base)
+    for k, v in changes.items():
+        if isinstance(v, Mapping) and not isinstance(v, Replace) and isinstance(out.get(k), Mapping):
+            out[k] = merged(out[k], v)
         else:
-            out[key] = copy.deepcopy(dict(v) if isinstance(v, Replace) else v)
+            out[k] = thawed(dict(v) if isinstance(v, Replace) else v)
     return out
 
 
@@ -96,204 +170,87 @@ def load(name_or_path: str | Path) -> Scenario:
     return parse(doc, p)
 
 
-class _Checker:
-    """Type and range checks whose errors name the file, the table, the key and the value."""
-
-    def __init__(self, where: str):
-        self.where = where
-
-    def fail(self, table: str, key: str, what: str, v: Any) -> None:
-        raise ScenarioError(f"{self.where}: [{table}] {key} {what}, got {v!r}")
-
-    def number(self, table, key, v, *, lo=None, lo_open=False, hi=None):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            self.fail(table, key, "must be a finite number", v)
-        if lo is not None and (v < lo or (lo_open and v == lo)):
-            self.fail(table, key, f"must be {'>' if lo_open else '>='} {lo:g}", v)
-        if hi is not None and v > hi:
-            self.fail(table, key, f"must be <= {hi:g}", v)
-        return float(v)
-
-    def positive(self, table, key, v, hi=None):
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-            self.fail(table, key, "must be a positive number", v)
-        return self.number(table, key, v, hi=hi)
-
-    def boolean(self, table, key, v):
-        if not isinstance(v, bool):
-            self.fail(table, key, "must be true or false", v)
-        return v
-
-    def string(self, table, key, v):
-        if not isinstance(v, str):
-            self.fail(table, key, "must be a string", v)
-        return v
-
-    def choice(self, table, key, v, choices):
-        if v not in choices:
-            raise ScenarioError(f"{self.where}: [{table}] {key} {v!r} unknown; use {' or '.join(map(repr, choices))}")
-        return v
-
-    def table(self, table, key, v, value_kind=None):
-        if not isinstance(v, Mapping):
-            self.fail(table, key, "must be a table", v)
-        if value_kind == "number":
-            for k, x in v.items():
-                self.number(table, f"{key}.{k}", x)
-        return v
-
-    def numbers(self, table, key, v, n):
-        if not isinstance(v, (list, tuple)) or len(v) != n:
-            self.fail(table, key, f"must be a list of {n} numbers", v)
-        return tuple(self.number(table, key, x) for x in v)
-
-
-def parse(doc: Mapping[str, Any], path: Path | None = None) -> Scenario:
+def parse(doc: Mapping[str, Any], path: Path | None = None, previous: Scenario | None = None) -> Scenario:
+    """The scenario of a decoded document: each key checked, then the checks across keys, then the
+    coefficient sets, design model and heading hold resolved (reusing ``previous``'s where their
+    inputs are the same). Errors name the file, the table and the key."""
     where = str(path) if path else "<scenario>"
-    unknown = sorted(set(doc) - set(SCHEMA))
+    unknown = sorted(set(doc) - set(TABLES))
     if unknown:
-        raise ScenarioError(f"{where}: unknown table(s) {', '.join(unknown)}; known: {', '.join(SCHEMA)}")
-    t: dict[str, dict[str, Any]] = {}
-    for table, defaults in SCHEMA.items():
-        given = doc.get(table, {})
+        raise ScenarioError(f"{where}: unknown table(s) {', '.join(unknown)}; known: {', '.join(TABLES)}")
+    c = schema.Checker(where, ScenarioError)
+    given_tables, v = {}, {}
+    for name, cls in TABLES.items():
+        given = doc.get(name, {})
         if not isinstance(given, Mapping):
-            raise ScenarioError(f"{where}: [{table}] must be a table, got {given!r}")
-        bad = sorted(set(given) - set(defaults))
+            raise ScenarioError(f"{where}: [{name}] must be a table, got {given!r}")
+        bad = sorted(set(given) - set(SCHEMA[name]))
         if bad:
-            raise ScenarioError(f"{where}: [{table}] unknown key(s) {', '.join(bad)}; known: {', '.join(defaults)}")
-        t[table] = {**copy.deepcopy(defaults), **copy.deepcopy(dict(given))}
-    c = _Checker(where)
-    sc, pl, ctrl, cmd, dist, env = (t[k] for k in ("scenario", "plant", "controller", "command", "disturbance",
-                                                   "envelope"))
-    if not is_plain_name(sc["name"]):
-        c.fail("scenario", "name", "must be a plain name (letters, digits, '.', '_', '+', '-'; it names the "
-               "output files)", sc["name"])
-    c.string("scenario", "description", sc["description"])
-    dt = c.positive("scenario", "physics_timestep_s", sc["physics_timestep_s"], hi=MAX_TIMESTEP_S)
-    duration = c.positive("scenario", "duration_s", sc["duration_s"])
+            raise ScenarioError(f"{where}: [{name}] unknown key(s) {', '.join(bad)}; known: {', '.join(SCHEMA[name])}")
+        given_tables[name] = {**thawed(SCHEMA[name]), **thawed(dict(given))}
+        v[name] = schema.checked(c, name, cls, given_tables[name])
+    _check_across(c, v, given_tables)
+    raw = schema.frozen(given_tables)
+    sc = Scenario(**v["scenario"], plant=PlantSpec(**v["plant"]), controller=ControllerSpec(**v["controller"]),
+                  command=DepthCommand(**v["command"]), disturbance=Disturbances(**v["disturbance"],
+                                                                                 seed=v["scenario"]["seed"]),
+                  envelope=EnvelopeSpec(**v["envelope"]), path=path, raw=raw)
+    from .resolved import Resolved
+
+    prev = previous.resolved if previous is not None else None
+    sc.__dict__["_resolved"] = Resolved(sc, previous=prev, where=where)
+    return sc
+
+
+def _check_across(c: schema.Checker, v: dict[str, dict[str, Any]], given: dict[str, dict[str, Any]]) -> None:
+    """The checks that involve more than one key (each key alone is checked already: ``v`` holds the
+    checked values, ``given`` the values as written, which the messages quote)."""
+    run, pl, cmd, dist, env = (v[k] for k in ("scenario", "plant", "command", "disturbance", "envelope"))
+    dt, duration = run["physics_timestep_s"], run["duration_s"]
     if duration < dt:
-        c.fail("scenario", "duration_s", f"must be at least one physics step ({dt:g} s)", sc["duration_s"])
+        c.fail("scenario", "duration_s", f"must be at least one physics step ({dt:g} s)", given["scenario"]["duration_s"])
     if duration / dt > MAX_STEPS:
         c.fail("scenario", "duration_s", f"needs {duration / dt:.3g} physics steps of {dt:g} s, more than the "
-               f"{MAX_STEPS:,} allowed", sc["duration_s"])
-    if isinstance(sc["seed"], bool) or not isinstance(sc["seed"], int) or sc["seed"] < 0:
-        c.fail("scenario", "seed", "must be a non-negative integer", sc["seed"])
+               f"{MAX_STEPS:,} allowed", given["scenario"]["duration_s"])
+    delay = pl["input_delay_s"]
+    if abs(delay / dt - round(delay / dt)) > 1e-9:
+        c.fail("plant", "input_delay_s", f"must be a whole number of physics steps ([scenario] "
+               f"physics_timestep_s = {dt:g} s)", given["plant"]["input_delay_s"])
 
-    c.choice("plant", "kind", pl["kind"], ("linear", "nonlinear"))
-    c.choice("plant", "start", pl["start"], ("trim", "level"))
-    c.choice("plant", "backend", pl["backend"], ("auto", "native", "numpy"))
-    c.string("plant", "coefficients", pl["coefficients"])
-    c.string("plant", "design", pl["design"])
-    c.table("plant", "scale", pl["scale"], "number")
-    c.table("plant", "overrides", pl["overrides"], "number")
-    c.number("plant", "fin_time_constant_s", pl["fin_time_constant_s"], lo=0)
-    c.boolean("plant", "heading_hold", pl["heading_hold"])
-    c.number("plant", "start_depth_m", pl["start_depth_m"], lo=0, hi=RATED_DEPTH_M)
-    if pl["fin_rate_limit_deg_s"] is not None:
-        c.positive("plant", "fin_rate_limit_deg_s", pl["fin_rate_limit_deg_s"])
-    if pl["fin_limit_deg"] is not None:
-        lo, hi = FIN_LIMIT_RANGE_DEG
-        c.number("plant", "fin_limit_deg", pl["fin_limit_deg"], lo=lo, lo_open=True, hi=hi)
-    try:
-        cs = plant_coefficients(pl)
-        from_coefficients(design_coefficients(pl))  # refuses a model the stern plane cannot control
-    except CoefficientError as e:
-        raise ScenarioError(f"{where}: [plant] {e}") from None
-    if pl["kind"] == "nonlinear" and pl["heading_hold"]:
-        _check_heading_hold(c, cs)
-
-    c.string("controller", "name", ctrl["name"])
-    c.table("controller", "settings", ctrl["settings"])
-    c.choice("controller", "prefilter", ctrl["prefilter"], ("none", "reference"))
-
-    c.choice("command", "kind", cmd["kind"], ("step", "ramp", "sequence"))
-    size = c.number("command", "size_m", cmd["size_m"])
-    t_step = c.number("command", "time_s", cmd["time_s"], lo=0)
-    rate = c.number("command", "rate_m_s", cmd["rate_m_s"])
-    if cmd["kind"] == "ramp" and rate <= 0:
-        c.fail("command", "rate_m_s", "must be positive for a ramp", cmd["rate_m_s"])
-    if not isinstance(cmd["steps"], (list, tuple)):
-        c.fail("command", "steps", "must be a list of [t_s, depth_m] pairs", cmd["steps"])
-    steps = tuple(c.numbers("command", f"steps[{i}]", s, 2) for i, s in enumerate(cmd["steps"]))
-    if cmd["kind"] == "sequence" and not steps:
-        c.fail("command", "steps", "must list [t_s, depth_m] pairs for a 'sequence'", cmd["steps"])
-    times = [s[0] for s in steps] if cmd["kind"] == "sequence" else [t_step]
+    kind, steps = cmd["kind"], cmd["steps"]
+    if kind == "ramp" and cmd["rate_m_s"] <= 0:
+        c.fail("command", "rate_m_s", "must be positive for a ramp", given["command"]["rate_m_s"])
+    if kind == "sequence" and not steps:
+        c.fail("command", "steps", "must list [t_s, depth_m] pairs for a 'sequence'", given["command"]["steps"])
+    times = [s[0] for s in steps] if kind == "sequence" else [cmd["time_s"]]
     for i, ts in enumerate(times):
-        key = f"steps[{i}]" if cmd["kind"] == "sequence" else "time_s"
         if not 0 <= ts < duration:
-            c.fail("command", key, f"must start within the run, 0 <= t < duration_s = {duration:g} s", ts)
+            c.fail("command", f"steps[{i}]" if kind == "sequence" else "time_s",
+                   f"must start within the run, 0 <= t < duration_s = {duration:g} s", ts)
 
-    c.number("disturbance", "sine_amplitude_deg", dist["sine_amplitude_deg"])
-    c.number("disturbance", "sine_frequency_rad_s", dist["sine_frequency_rad_s"])
-    c.choice("disturbance", "sine_where", dist["sine_where"], WHERE)
-    c.number("disturbance", "noise_depth_m", dist["noise_depth_m"], lo=0)
-    c.number("disturbance", "noise_pitch_deg", dist["noise_pitch_deg"], lo=0)
-    current = c.numbers("disturbance", "current_ned_mps", dist["current_ned_mps"], 3)
-    if pl["kind"] == "linear" and any(current):
-        raise ScenarioError(f"{where}: [disturbance] a water current needs the nonlinear plant, got {current}")
-
-    c.positive("envelope", "max_depth_error_m", env["max_depth_error_m"])
-    c.positive("envelope", "max_pitch_deg", env["max_pitch_deg"], hi=90.0)
-    _check_command_depths(c, cmd["kind"], size, steps, pl["start_depth_m"], env["max_depth_error_m"])
+    if pl["kind"] == "linear" and any(dist["current_ned_mps"]):
+        raise ScenarioError(f"{c.where}: [disturbance] a water current needs the nonlinear plant, got "
+                            f"{dist['current_ned_mps']}")
+    _check_command_depths(c, kind, cmd["size_m"], steps, pl["start_depth_m"], env["max_depth_error_m"])
     # Noise of one sigma beyond the envelope would measure the vehicle outside it most of the time.
-    for key, limit_key in (("noise_depth_m", "max_depth_error_m"), ("noise_pitch_deg", "max_pitch_deg")):
-        if dist[key] > env[limit_key]:
-            c.fail("disturbance", key, f"(1 sigma) must not exceed the envelope's [envelope] {limit_key} = "
-                   f"{env[limit_key]:g}", dist[key])
-
-    command = DepthCommand(cmd["kind"], size, t_step, rate, steps)
-    dist_kw = {k: dist[k] for k in dist if k != "current_ned_mps"}
-    disturbances = Disturbances(**dist_kw, current_ned_mps=current, seed=sc["seed"])
-    return Scenario(sc["name"], sc["description"], duration, dt, sc["seed"], pl, dict(ctrl), command,
-                    disturbances, dict(env), path, {k: dict(v) for k, v in t.items()})
+    for key_, limit_key in (("noise_depth_m", "max_depth_error_m"), ("noise_pitch_deg", "max_pitch_deg")):
+        if dist[key_] > env[limit_key]:
+            c.fail("disturbance", key_, f"(1 sigma) must not exceed the envelope's [envelope] {limit_key} = "
+                   f"{env[limit_key]:g}", given["disturbance"][key_])
 
 
-def _check_command_depths(c: _Checker, kind: str, size_m: float, steps, start_depth_m: float,
+def _check_command_depths(c: schema.Checker, kind: str, size_m: float, steps, start_depth_m: float,
                           max_error_m: float) -> None:
     """Commanded depths (relative to the start) must put the vehicle no deeper than the rated depth,
     and no further above the surface than the envelope's ``max_depth_error_m`` (such a run can only
     broach; a little above the surface is how a broach is tested)."""
     depths = [(f"steps[{i}]", s[1]) for i, s in enumerate(steps)] if kind == "sequence" else [("size_m", size_m)]
-    for key, d in depths:
+    for key_, d in depths:
         depth = start_depth_m + d
         if depth > RATED_DEPTH_M:
-            c.fail("command", key, f"commands {depth:g} m of depth ([plant] start_depth_m = {start_depth_m:g} m "
+            c.fail("command", key_, f"commands {depth:g} m of depth ([plant] start_depth_m = {start_depth_m:g} m "
                    f"plus the relative command), beyond the REMUS 100's rated {RATED_DEPTH_M:g} m", d)
         if depth < -max_error_m:
-            c.fail("command", key, f"commands {-depth:g} m above the surface ([plant] start_depth_m = "
+            c.fail("command", key_, f"commands {-depth:g} m above the surface ([plant] start_depth_m = "
                    f"{start_depth_m:g} m plus the relative command), more than the envelope's "
                    f"max_depth_error_m = {max_error_m:g} m", d)
-
-
-def _check_heading_hold(c: _Checker, cs) -> None:
-    """Refuse a plant whose heading hold cannot be designed (no yaw damping or rudder authority left,
-    e.g. ``scale.hydrodynamic = 0``): the run would fail on it with a LinAlgError."""
-    import numpy as np
-
-    from ..vehicle.heading import design
-
-    try:
-        with np.errstate(all="ignore"):
-            gains = design(cs)
-        ok = all(math.isfinite(v) for v in (gains.k_v, gains.k_r, gains.k_psi, gains.k_i))
-    except (np.linalg.LinAlgError, ValueError, ZeroDivisionError):
-        ok = False
-    if not ok:
-        c.fail("plant", "heading_hold", f"cannot be designed for coefficient set {cs.name!r} (its sway-yaw model "
-               "has no stabilisable rudder loop); set heading_hold = false or change [plant] scale/overrides", True)
-
-
-def plant_coefficients(plant: Mapping[str, Any]):
-    """The plant's coefficient set: named set, then ``overrides`` (SI values), then ``scale``."""
-    cs = resolve(plant["coefficients"])
-    if plant.get("overrides"):
-        cs = cs.replaced(**plant["overrides"])
-    return resolve(cs, plant.get("scale"))
-
-
-def design_coefficients(plant: Mapping[str, Any]):
-    """The set the controller is designed on: the plant's nominal set (with its overrides, without
-    the uncertainty scaling) unless ``design`` names another set."""
-    if plant["design"] != "auto":
-        return resolve(plant["design"])
-    return plant_coefficients({**plant, "scale": {}})

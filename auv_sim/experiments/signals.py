@@ -7,20 +7,23 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .schema import choice, key, number, numbers, pairs
+
 
 @dataclass(frozen=True)
 class DepthCommand:
     """Depth command relative to the starting depth (m): a step, a ramp, or a sequence of steps.
 
     kind "step": ``size_m`` at ``time_s``; "ramp": from ``time_s`` at ``rate_m_s`` up to ``size_m``;
-    "sequence": ``steps`` = [[t_s, depth_m], ...], each depth held from its time on.
+    "sequence": ``steps`` = [[t_s, depth_m], ...], each depth held from its time on. Also a
+    scenario's [command] table: its fields are the keys (:func:`schema.key`).
     """
 
-    kind: str = "step"
-    size_m: float = 2.0
-    time_s: float = 0.0
-    rate_m_s: float = 0.2
-    steps: tuple = ()
+    kind: str = key("step", choice("step", "ramp", "sequence"))
+    size_m: float = key(2.0, number())
+    time_s: float = key(0.0, number(0))
+    rate_m_s: float = key(0.2, number())
+    steps: tuple = key((), pairs("[t_s, depth_m]"))
 
     def __post_init__(self) -> None:
         if self.kind not in ("step", "ramp", "sequence"):
@@ -75,14 +78,15 @@ class Disturbances:
     """The paper's sinusoid (amplitude in degrees of stern plane, frequency rad/s) and where it enters:
     "fin" adds to the stern-plane command, "pitch-moment" applies the moment that much fin would give
     (M_ds at U), "measurement" adds to the measured pitch. Plus Gaussian measurement noise (1 sigma)
-    on depth and pitch, and a constant water current (NED, m/s; nonlinear plant only)."""
+    on depth and pitch, and a constant water current (NED, m/s; nonlinear plant only). Also a
+    scenario's [disturbance] table (``seed`` is not a key: it is the scenario's)."""
 
-    sine_amplitude_deg: float = 0.0
-    sine_frequency_rad_s: float = 0.4
-    sine_where: str = "fin"
-    noise_depth_m: float = 0.0
-    noise_pitch_deg: float = 0.0
-    current_ned_mps: tuple = (0.0, 0.0, 0.0)
+    sine_amplitude_deg: float = key(0.0, number())
+    sine_frequency_rad_s: float = key(0.4, number())
+    sine_where: str = key("fin", choice(*WHERE))
+    noise_depth_m: float = key(0.0, number(0))
+    noise_pitch_deg: float = key(0.0, number(0))
+    current_ned_mps: tuple = key((0.0, 0.0, 0.0), numbers(3))
     seed: int = 0
     _rng: np.random.Generator = field(default=None, init=False, repr=False, compare=False)
 

@@ -19,7 +19,7 @@ def controller_policy(env, name: str, settings: Mapping[str, Any] | None = None)
     the controller on every FIRST step; the controller's rate must be the environment's."""
     if settings is None:
         try:
-            settings = load(f"{name}-step").controller["settings"]
+            settings = load(f"{name}-step").controller.settings
         except InputError:
             settings = {}
     sc = env.task.scenario.with_changes(controller=Replace({"name": name, "settings": dict(settings)}))
