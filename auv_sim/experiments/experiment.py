@@ -9,8 +9,8 @@ from pathlib import Path
 
 from ..vehicle import linear
 from . import metrics
-from .closed_loop import ClosedLoopDiverged, Envelope, RunInterrupted, RunResult, control_substeps, run_closed_loop
-from .scenario import Scenario, ScenarioError
+from .closed_loop import ClosedLoopDiverged, Envelope, RunInterrupted, RunResult, run_closed_loop
+from .scenario import Scenario
 
 # Exit status of a run that diverged or left its envelope (bad input is 2, an interrupt 128 + signal).
 EXIT_RUN_FAILED = 1
@@ -45,20 +45,13 @@ def build_plant(sc: Scenario):
 
 
 def build_controller(sc: Scenario, model: linear.LinearModel | None = None):
-    """(a fresh controller of the scenario, its reference model): designed once on the scenario's
-    design model, or, given another ``model``, designed on that one; setting errors name the file."""
-    if model is None or model is sc.resolved.design_model:
-        r = sc.resolved
-        return r.controller(), r.reference
-    from .resolved import design_controller
-
-    ctrl, reference = design_controller(sc, model, sc.where)
-    try:
-        control_substeps(ctrl.period_s, sc.physics_timestep_s)
-    except ValueError:
-        raise ScenarioError(f"{sc.where}: [scenario] physics_timestep_s = {sc.physics_timestep_s:g} s does not "
-                            f"divide the controller's period of {ctrl.period_s:g} s ({ctrl.rate_hz:g} Hz)") from None
-    return ctrl, reference
+    """(a fresh controller of the scenario, its reference model), designed once on the scenario's
+    design model; ``model``, where given, must be that one (``design_model(sc)``)."""
+    r = sc.resolved
+    if model is not None and model is not r.design_model:
+        raise ValueError("build_controller: model must be the scenario's design model, design_model(sc); "
+                         "design on another with sc.with_changes(plant={'design': ...})")
+    return r.controller(), r.reference
 
 
 def run_scenario(sc: Scenario, *, record_path: Path | None = None, progress: bool = False,
