@@ -52,8 +52,8 @@ def test_load_change_run_resolves_each_part_once():
     so load resolves one set, linearises the design set once and designs the heading hold once;
     with_changes(duration) changes nothing they depend on, so it reuses them; the run then designs
     the controller once (MRAC's reference model, which the run also logs against: one build) and
-    trims the plant once. Before the typed scenario: 14 set resolutions, 3 linearisations, 3
-    heading designs, 2 reference builds."""
+    trims the plant once. Before the typed scenario (0.4.0): 6 set resolutions, 3 linearisations,
+    3 heading designs, 2 reference builds."""
     with counted() as n:
         sc = load("mrac-step").with_changes(scenario={"duration_s": 11.0})
         exp = run_scenario(sc, with_margins=False)
@@ -76,7 +76,7 @@ def test_a_plant_change_redoes_only_what_depends_on_the_plant():
 
 def test_the_cli_run_resolves_each_part_once(tmp_path, capsys):
     """auv-sim run with --set and --duration: load, with_changes, run; one of each, as above (PID: its
-    reference model is built for the log)."""
+    reference model is built for the log). Before (0.4.0): 6, 3, 3 and 1."""
     from auv_sim.cli import main
 
     with counted() as n:
@@ -90,7 +90,7 @@ def test_load_campaign_resolves_each_base_once():
     """paper-robustness: 4 base scenarios (its grid), each checked alone and at both ends of its
     +-30 % hydrodynamic draw. Each base: one named set and one design linearisation (the draw scales
     the plant only), three heading holds (the nominal plant and the two ends) and one controller
-    design (the draw cannot change it). Before the typed scenario: 72 set resolutions, 20
+    design (the draw cannot change it). Before the typed scenario (0.4.0): 36 set resolutions, 20
     linearisations, 16 heading designs, 6 reference builds."""
     C._base_cached.cache_clear()  # the bases as a fresh process sees them
     with counted() as n:
@@ -142,3 +142,27 @@ def test_runs_get_their_own_controller_and_plant():
     assert a is not b and a.loop is not b.loop and a.model is b.model
     first, second = run_scenario(sc, with_margins=False), run_scenario(sc, with_margins=False)
     assert (first.result["fin"] == second.result["fin"]).all()
+
+
+@pytest.mark.parametrize("name", ["pid", "lqr", "mrac", "nn-mrac", "nn-mrac-offline"])
+def test_a_copied_controller_runs_as_one_built_afresh(name):
+    """Each run's controller is a deep copy of the one designed (Resolved.controller): it must run bit
+    for bit as one built afresh on the same model does (a copy would not, were a controller to alias
+    its arrays or hold native handles into them)."""
+    from auv_sim.experiments.closed_loop import run_closed_loop
+    from auv_sim.experiments.resolved import design_controller
+
+    sc = load(f"{name}-step").with_changes(scenario={"duration_s": 12.0}, disturbance={"noise_depth_m": 0.02})
+    r = sc.resolved
+    runs = []
+    for ctrl in (r.controller(), design_controller(sc, r.design_model, sc.where)[0]):
+        with r.plant() as plant:
+            runs.append(run_closed_loop(plant, ctrl, sc.command, sc.duration_s, disturbances=sc.disturbance,
+                                        reference=r.reference, initial=r.initial, envelope=r.envelope,
+                                        start_depth_m=r.start_depth_m))
+    copied, fresh = runs
+    for key in ("z", "theta", "fin_cmd", "depth_ref"):
+        assert (copied[key] == fresh[key]).all(), key
+    assert copied.telemetry.keys() == fresh.telemetry.keys()
+    for key in copied.telemetry:
+        assert (copied.telemetry[key] == fresh.telemetry[key]).all(), key

@@ -143,8 +143,8 @@ class Resolved:
         return dict(self._initial.get())
 
     def controller(self):
-        """A fresh controller (a copy of the one designed, so designed once; the design model is
-        shared, not copied); refused where the physics step does not divide its period."""
+        """A fresh controller (a copy of the one designed, so designed once; the design model and its
+        coefficient set are shared, not copied); refused where the physics step does not divide its period."""
         proto = self._controller.get()[0]
         sc = self._sc
         try:
@@ -152,7 +152,8 @@ class Resolved:
         except ValueError:
             raise self._error(f"[scenario] physics_timestep_s = {sc.physics_timestep_s:g} s does not divide the "
                               f"controller's period of {proto.period_s:g} s ({proto.rate_hz:g} Hz)") from None
-        return copy.deepcopy(proto, {id(self.design_model): self.design_model})
+        model = self.design_model
+        return copy.deepcopy(proto, {id(model): model, id(model.coefficients): model.coefficients})
 
     def plant(self):
         """A fresh plant of the scenario: fin actuator, current, backend and heading hold."""

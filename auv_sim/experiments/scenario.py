@@ -191,10 +191,9 @@ def parse(doc: Mapping[str, Any], path: Path | None = None, previous: Scenario |
         v[name] = schema.checked(c, name, cls, given_tables[name])
     _check_across(c, v, given_tables)
     raw = schema.frozen(given_tables)
-    sc = Scenario(**v["scenario"], plant=PlantSpec(**v["plant"]), controller=ControllerSpec(**v["controller"]),
-                  command=DepthCommand(**v["command"]), disturbance=Disturbances(**v["disturbance"],
-                                                                                 seed=v["scenario"]["seed"]),
-                  envelope=EnvelopeSpec(**v["envelope"]), path=path, raw=raw)
+    tables = {name: cls(**v[name]) for name, cls in TABLES.items() if name not in ("scenario", "disturbance")}
+    tables["disturbance"] = Disturbances(**v["disturbance"], seed=v["scenario"]["seed"])  # the noise's seed
+    sc = Scenario(**v["scenario"], **tables, path=path, raw=raw)
     from .resolved import Resolved
 
     prev = previous.resolved if previous is not None else None
