@@ -111,6 +111,14 @@ class LQR(Controller):
     def telemetry(self):
         return {"integral_m_s": self.integral}
 
+    def state_vector(self) -> np.ndarray:
+        """[integral of z - z_c (m s)], or [] without the integral."""
+        return np.array([self.integral] if self._integrating else [], dtype=float)
+
+    def load_state_vector(self, v) -> None:
+        if self._integrating:
+            self.integral = float(v[0])
+
     def frozen_feedback(self):
         return -self.K[:4], (-float(self.K[4]) if len(self.K) == 5 else 0.0)
 

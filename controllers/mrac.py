@@ -253,6 +253,18 @@ class MRAC(Controller):
     def frozen_feedback(self):
         return np.array(self.kx, dtype=float), 0.0
 
+    def state_vector(self) -> np.ndarray:
+        """The state the next step reads, flat: [K_x,i (4), K_u,i, k_b (rad), x_m (4), modelled fin
+        (rad), saturated (0/1)] (y_e and the gains in telemetry are recomputed by every step)."""
+        return np.concatenate((self.Kx_i, [self.Ku_i, self.kb], self.loop.state_vector(), [float(self.saturated)]))
+
+    def load_state_vector(self, v) -> None:
+        """The inverse of :meth:`state_vector` (the next step continues from ``v``)."""
+        v = np.asarray(v, dtype=float)
+        self.Kx_i, self.Ku_i, self.kb = v[:4].copy(), float(v[4]), float(v[5])
+        self.loop.load_state_vector(v[6:11])
+        self.saturated = bool(v[11] > 0.5)
+
     @classmethod
     def batch(cls, controllers):
         return MRACBatch(controllers)

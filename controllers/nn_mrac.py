@@ -189,6 +189,19 @@ class NNMRAC(Controller):
     def telemetry(self) -> dict[str, float]:
         return _telemetry(self, One)
 
+    def state_vector(self) -> np.ndarray:
+        """The state the next step reads, flat: [output weights w (hidden + 1), x_m (4), modelled fin
+        (rad), saturated (0/1)] (the hidden layer is fixed; y_e and u_nn are recomputed)."""
+        return np.concatenate((self.w, self.loop.state_vector(), [float(self.saturated)]))
+
+    def load_state_vector(self, v) -> None:
+        """The inverse of :meth:`state_vector`."""
+        v = np.asarray(v, dtype=float)
+        n = len(self.w0)
+        self.w = v[:n].copy()
+        self.loop.load_state_vector(v[n:n + 5])
+        self.saturated = bool(v[n + 5] > 0.5)
+
     @classmethod
     def batch(cls, controllers):
         return NNMRACBatch(controllers)

@@ -96,6 +96,14 @@ class CascadePID(Controller):
     def telemetry(self):
         return {"theta_cmd_rad": self.theta_cmd, "integral_m_s": self.integral}
 
+    def state_vector(self) -> np.ndarray:
+        """[integral of depth error (m s)], or [] without the integral (theta_cmd is an output)."""
+        return np.array([self.integral] if self._integrating else [], dtype=float)
+
+    def load_state_vector(self, v) -> None:
+        if self._integrating:
+            self.integral = float(v[0])
+
     def frozen_feedback(self):
         # theta_c = -(kp (u_m - z) + ki int(u_m - z)), unsaturated: u = k_theta theta + k_q q - k_theta theta_c
         return np.array([0.0, self.k_q, -self.k_theta * self.kp, self.k_theta]), -self.k_theta * self.ki

@@ -55,6 +55,16 @@ class Prefiltered:
     def frozen_feedback(self):
         return self.inner.frozen_feedback()
 
+    def state_vector(self) -> np.ndarray:
+        """[the filter's state (4), then the inner controller's state vector]."""
+        return np.concatenate((self.x_f, self.inner.state_vector()))
+
+    def load_state_vector(self, v) -> None:
+        v = np.asarray(v, dtype=float)
+        n = len(self.gam)
+        self.x_f = v[:n].copy()
+        self.inner.load_state_vector(v[n:])
+
     @classmethod
     def batch(cls, controllers: "list[Prefiltered]") -> "PrefilteredBatch":
         return PrefilteredBatch(controllers)

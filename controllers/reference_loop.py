@@ -87,6 +87,13 @@ class ReferenceLoop:
         self.z_m = 0.0  # reference depth at the current sample (before the update)
         self.fin_model = 0.0
 
+    def state_vector(self) -> np.ndarray:
+        """[x_m (4), modelled fin (rad)]: what the next sample reads (z_m is recomputed by it)."""
+        return np.append(self.x_m, self.fin_model)
+
+    def load_state_vector(self, v: np.ndarray) -> None:
+        self.x_m, self.fin_model = np.array(v[:4], dtype=float), float(v[4])
+
 
 class ReferenceLoopBatch:
     """:class:`ReferenceLoop`'s constants and state over a batch of loops (the batch first)."""
