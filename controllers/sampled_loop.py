@@ -43,7 +43,8 @@ GRID = 800
 @dataclass(frozen=True)
 class LoopMargins:
     """Margins of the real loop at one point (see the module docstring); inf where L has no such
-    crossover, NaN where the point's loop is unstable (its margins mean nothing then)."""
+    crossover. Where the point's loop is unstable (spectral radius >= 1) there is no margin: gain
+    margins 1, phase and delay margins 0."""
 
     gain_upper: float         # factor > 1: the fin effectiveness may grow that far
     gain_lower: float         # factor < 1 (0 where no lower bound): it may fall that far
@@ -169,6 +170,17 @@ def frequency_response(a, b, c, period_s: float, omega: np.ndarray) -> np.ndarra
     return -(x @ c)
 
 
+def _response_function(a, b, c, period_s: float):
+    """omega -> L(e^{j omega T}) for arrays of omega: through the eigen-decomposition of a (residues
+    (c V)_i (V^-1 b)_i over the poles, O(n) a frequency) where V is well conditioned, else by
+    :func:`frequency_response` (a delay line makes a defective)."""
+    lam, vec = np.linalg.eig(a)
+    if np.linalg.cond(vec) < 1e8:
+        res = (c @ vec) * np.linalg.solve(vec, b.astype(complex))
+        return lambda omega: -(res[None, :] / (np.exp(1j * np.asarray(omega) * period_s)[:, None] - lam[None, :])).sum(axis=1)
+    return lambda omega: frequency_response(a, b, c, period_s, np.asarray(omega))
+
+
 def spectrum(a_cl: np.ndarray) -> tuple[float, int]:
     """(spectral radius without the neutral modes, number of neutral modes)."""
     ev = np.linalg.eigvals(a_cl)
@@ -184,11 +196,12 @@ def margins(a, b, c, period_s: float, grid: int = GRID) -> LoopMargins:
     rho, neutral = spectrum(a + np.outer(b, c))
     nyq = math.pi / period_s
     w = np.append(np.logspace(math.log10(OMEGA_LO), math.log10(nyq), grid)[:-1], nyq)
-    resp = frequency_response(a, b, c, period_s, w)
+    response = _response_function(a, b, c, period_s)
+    resp = response(w)
     mag, ph = np.abs(resp), np.unwrap(np.angle(resp))
 
     def at(omega: float) -> complex:
-        return complex(frequency_response(a, b, c, period_s, np.array([omega]))[0])
+        return complex(response(np.array([omega]))[0])
 
     def bisect(i: int, value) -> float:
         lo, hi = math.log(w[i]), math.log(w[i + 1])
@@ -224,8 +237,8 @@ def margins(a, b, c, period_s: float, grid: int = GRID) -> LoopMargins:
         if abs(p) < abs(pm):
             pm, wc = p, wi
         dm = min(dm, lag / wi)
-    if rho >= 1.0:  # an unstable point has no margins; its spectral radius says how unstable
-        return LoopMargins(math.nan, math.nan, math.nan, math.nan, math.nan, rho, neutral)
+    if rho >= 1.0:  # an unstable point has no margin at all; its spectral radius says how unstable
+        return LoopMargins(1.0, 1.0, 0.0, 0.0, math.nan, rho, neutral)
     return LoopMargins(up, lo, pm, dm, wc, rho, neutral)
 
 

@@ -44,7 +44,7 @@ def build_plant(sc: Scenario):
     lim = math.radians(sc.plant["fin_limit_deg"]) if sc.plant["fin_limit_deg"] else cs.fin_limit_rad
     rate = sc.plant["fin_rate_limit_deg_s"]
     fin = FinConfig(limit_rad=lim, time_constant_s=sc.plant["fin_time_constant_s"],
-                    rate_limit_rad_s=math.radians(rate) if rate else None)
+                    rate_limit_rad_s=math.radians(rate) if rate else None, delay_s=sc.plant.get("input_delay_s", 0.0))
     if sc.plant["kind"] == "linear":
         from ..vehicle.linear_plant import LinearPlant
 
@@ -232,12 +232,16 @@ def _finish(sc: Scenario, model, ctrl, plant, outcome, seconds: float, record_pa
         res = outcome
     res.meta.update(scenario=sc.name, controller=ctrl.name, plant=sc.plant["kind"],
                     coefficients=plant.coefficients.name, design=model.source, status=status, error=error)
-    history = {}
+    history, margins = {}, (math.nan,) * 9
     if with_margins:
-        from .loop_margins import margin_history, worst
+        from .loop_margins import margin_history, worst, worst_real
 
-        history = margin_history(ctrl, model, res.telemetry, res["t"], sc.plant["fin_time_constant_s"])
+        history = margin_history(ctrl, model, res.telemetry, res["t"], sc.plant["fin_time_constant_s"],
+                                 signals=res.signals, fin=plant.fin.config, dt_s=sc.physics_timestep_s,
+                                 disturbances=sc.disturbance)
         res.telemetry.update(history)
+        gm, up, lo, pm, dm, rho = worst_real(history)
+        margins = (gm, pm, dm, up, lo, rho, *worst(history, frozen=True))
     rec = None
     if record_path is not None:
         from .recording import write_recording
@@ -248,8 +252,7 @@ def _finish(sc: Scenario, model, ctrl, plant, outcome, seconds: float, record_pa
         m = metrics.compute(res["t"], res["z"], res["depth_cmd"], res["depth_ref"], res["fin"],
                             res.fin_limit_rad, res["theta"], step_time_s=sc.command.step_time_s,
                             step_m=sc.command.final_m, fin_cmd=res["fin_cmd"], roll=res["phi"], yaw=res["psi"],
-                            drift=drift_history(res.telemetry), margins=worst(history) if history else
-                            (math.nan,) * 3)
+                            drift=drift_history(res.telemetry), margins=margins)
     exp = Experiment(sc, res, m, rec, seconds, error, status)
     if interrupted is not None:
         interrupted.experiment = exp

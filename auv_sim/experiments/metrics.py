@@ -34,9 +34,15 @@ class RunMetrics:
     max_roll_deg: float = math.nan          # largest |roll|
     max_yaw_deg: float = math.nan           # largest |heading - initial heading|
     max_gain_drift: float = math.nan        # adaptive controllers: largest |K - K(0)| (2-norm), or |w - w(0)|
-    worst_gain_margin: float = math.nan     # of the loop with the gains frozen on the design model, checked
-    worst_phase_margin_deg: float = math.nan  # every second (experiments/loop_margins.py): the gain margin
-    worst_delay_margin_s: float = math.nan  # nearest 1, the smallest phase and delay margins
+    worst_gain_margin: float = math.nan     # of the real sampled loop, every controller state included,
+    worst_phase_margin_deg: float = math.nan  # linearised on the design model where the run's state moved
+    worst_delay_margin_s: float = math.nan  # (experiments/loop_margins.py): the gain margin nearest 1, the
+    worst_gain_margin_upper: float = math.nan  # smallest phase and delay margins, the smallest upper and the
+    worst_gain_margin_lower: float = math.nan  # largest lower gain margin (factors on the fin effectiveness),
+    end_spectral_radius: float = math.nan   # and the closed loop's spectral radius at the run's last point
+    frozen_gain_margin: float = math.nan    # the same three of the loop with the gains frozen (bias,
+    frozen_phase_margin_deg: float = math.nan  # feed-forward and adaptation left out, continuous time:
+    frozen_delay_margin_s: float = math.nan  # controllers/margins.py), worst over the run
 
     def as_dict(self) -> dict[str, float]:
         return asdict(self)
@@ -79,7 +85,10 @@ LABELS = {
     "rms_cmd_error_m": "RMS vs cmd (m)", "fin_reversals_per_s": "fin reversals (1/s)",
     "rms_fin_rate_deg_s": "RMS fin rate (deg/s)", "max_roll_deg": "max roll (deg)", "max_yaw_deg": "max yaw (deg)",
     "max_gain_drift": "gain drift", "worst_gain_margin": "worst GM", "worst_phase_margin_deg": "worst PM (deg)",
-    "worst_delay_margin_s": "worst DM (s)",
+    "worst_delay_margin_s": "worst DM (s)", "worst_gain_margin_upper": "worst GM up",
+    "worst_gain_margin_lower": "worst GM down", "end_spectral_radius": "end spectral radius",
+    "frozen_gain_margin": "frozen-gain GM", "frozen_phase_margin_deg": "frozen-gain PM (deg)",
+    "frozen_delay_margin_s": "frozen-gain DM (s)",
 }
 CHATTER_HYSTERESIS_RAD = math.radians(0.05)
 
@@ -106,12 +115,13 @@ def fin_chatter(t, fin_cmd, hysteresis_rad: float = CHATTER_HYSTERESIS_RAD) -> t
 
 def compute(t, depth, command, reference, fin, fin_limit_rad, pitch, *, step_time_s=0.0, step_m=None,
             band=0.02, fin_cmd=None, roll=None, yaw=None, drift=None,
-            margins=(math.nan, math.nan, math.nan)) -> RunMetrics:
+            margins=(math.nan,) * 9) -> RunMetrics:
     """Metrics over t >= step_time_s of depth against a step of ``step_m`` (depth, command and
     reference on one datum: the run's are depth changes from the start).
     A zero step (a depth hold) has no rise, overshoot or settling figures (NaN). The fin counts as
     saturated while the actual fin or the command ``fin_cmd`` (rad) is at the limit. Chatter, roll,
-    yaw (rad) and ``drift`` (an adaptive controller's |K - K(0)| history) are over the whole run."""
+    yaw (rad) and ``drift`` (an adaptive controller's |K - K(0)| history) are over the whole run.
+    ``margins``: the last nine fields in order (fewer: the rest NaN)."""
     fin_cmd = fin if fin_cmd is None else fin_cmd
     reversals, fin_rate = fin_chatter(t, fin_cmd)
     roll_max = math.degrees(float(np.max(np.abs(roll)))) if roll is not None and len(roll) else math.nan
@@ -141,4 +151,4 @@ def compute(t, depth, command, reference, fin, fin_limit_rad, pitch, *, step_tim
         float(np.max(np.abs(depth - reference))), math.degrees(float(np.max(np.abs(fin)))),
         math.degrees(float(np.sqrt(np.mean(fin**2)))), float(np.sum(dt[sat])),
         math.degrees(float(np.max(np.abs(pitch)))), float(np.sqrt(np.mean(err**2))), reversals, fin_rate,
-        roll_max, yaw_max, drift_max, *margins)
+        roll_max, yaw_max, drift_max, *(tuple(margins) + (math.nan,) * (9 - len(margins))))

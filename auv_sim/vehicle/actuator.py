@@ -1,4 +1,5 @@
-"""Stern-plane actuator: symmetric saturation, first-order lag and an optional rate limit."""
+"""Stern-plane actuator: symmetric saturation, first-order lag, an optional rate limit and an
+optional transport delay of the command (whole physics steps)."""
 
 from __future__ import annotations
 
@@ -11,11 +12,14 @@ import numpy as np
 @dataclass(frozen=True)
 class FinConfig:
     """Fin actuator settings. Defaults: +-13.6 deg (Prestero 2001 Table 2.2), 0.1 s lag
-    (Fossen's remus100 model; Prestero's fins are instantaneous), no rate limit (none published)."""
+    (Fossen's remus100 model; Prestero's fins are instantaneous), no rate limit (none published),
+    no transport delay (``delay_s``: the command reaches the lag that much later; a whole number
+    of the plant's physics steps, checked by :meth:`delay_steps`)."""
 
     limit_rad: float = math.radians(13.6)
     time_constant_s: float = 0.1
     rate_limit_rad_s: float | None = None
+    delay_s: float = 0.0
 
     def __post_init__(self) -> None:
         if not (self.limit_rad > 0 and math.isfinite(self.limit_rad)):
@@ -24,6 +28,42 @@ class FinConfig:
             raise ValueError(f"fin time_constant_s must be >= 0, got {self.time_constant_s!r}")
         if self.rate_limit_rad_s is not None and not self.rate_limit_rad_s > 0:
             raise ValueError(f"fin rate_limit_rad_s must be positive, got {self.rate_limit_rad_s!r}")
+        if isinstance(self.delay_s, bool) or not (isinstance(self.delay_s, (int, float)) and math.isfinite(self.delay_s)
+                                                  and self.delay_s >= 0):
+            raise ValueError(f"fin delay_s must be >= 0 and finite, got {self.delay_s!r}")
+
+    def delay_steps(self, dt_s: float) -> int:
+        """``delay_s`` in physics steps of ``dt_s``; a ValueError where it is not a whole number of them."""
+        n = int(round(self.delay_s / dt_s))
+        if abs(n * dt_s - self.delay_s) > 1e-9 * max(1.0, self.delay_s):
+            raise ValueError(f"fin delay_s = {self.delay_s:g} s is not a whole number of physics steps of {dt_s:g} s")
+        return n
+
+
+class DelayLine:
+    """The command's transport delay: :meth:`push` stores this step's command and returns the one
+    pushed ``n`` steps before (a ring of ``n`` commands, ``buffer``, and the index of the oldest,
+    ``head[0]``; views into mjData.userdata for the MuJoCo plant, where remus_native.c's fin_delay
+    does the same). n = 0 passes the command through."""
+
+    def __init__(self, n: int, buffer: np.ndarray | None = None, head: np.ndarray | None = None):
+        self.n = int(n)
+        self.buffer = np.zeros(self.n) if buffer is None else buffer
+        self.head = np.zeros(1) if head is None else head
+
+    def reset(self, command_rad: float = 0.0) -> None:
+        """Fill the line with ``command_rad`` (the fin's initial angle: a trimmed start stays trimmed)."""
+        self.buffer[:] = command_rad
+        self.head[0] = 0.0
+
+    def push(self, command_rad: float) -> float:
+        if self.n == 0:
+            return command_rad
+        at = int(self.head[0])
+        out = float(self.buffer[at])
+        self.buffer[at] = command_rad
+        self.head[0] = (at + 1) % self.n
+        return out
 
 
 class FinActuator:

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 
-from .actuator import FinActuator, FinConfig
+from .actuator import DelayLine, FinActuator, FinConfig
 from .linear import LinearModel, zoh
 from .plant import PlantDiverged, VehicleState
 
@@ -37,6 +37,7 @@ class LinearPlant:
         self._phi, gam = zoh(model.A, np.hstack((model.B, e)), timestep_s)
         self._gam_fin, self._gam_d = gam[:, 0], gam[:, 1:]
         self.fin = FinActuator(fin if fin is not None else FinConfig(limit_rad=model.fin_limit_rad))
+        self.delay = DelayLine(self.fin.config.delay_steps(timestep_s))
         self.disturbance_body = np.zeros(6)  # [X Y Z K M N]: only Z and M act on the depth plane
         self.set_sine_input(0.0, 0.0, "none")
         self.reset()
@@ -62,6 +63,7 @@ class LinearPlant:
         self._diverged_note = ""  # the PlantDiverged message while the plant waits for a reset
         self.x = np.array([w_mps, q_rad_s, depth_m, theta_rad], dtype=float)
         self.fin.reset(fin_rad)
+        self.delay.reset(self.fin.angle_rad)
         return self.state()
 
     def step(self, fin_cmd_rad: float, n_steps: int = 1) -> VehicleState:
@@ -74,13 +76,14 @@ class LinearPlant:
             raise PlantDiverged(f"the plant diverged earlier and was not reset since ({self._diverged_note}); "
                                 "call reset()")
         amp, freq, where, moment = self._sine
+        delay = self.delay.push if self.delay.n else None
         for i in range(n_steps):
             before = self.x.copy()
-            cmd = fin_cmd_rad
+            cmd = fin_cmd_rad if delay is None else delay(fin_cmd_rad)
             if where != "none":
                 s = amp * math.sin(freq * self._t)
                 if where == "fin":
-                    cmd = fin_cmd_rad + s
+                    cmd = cmd + s
                 else:
                     self.disturbance_body[4] = moment * s
             fin = self.fin.update(cmd, self._dt)

@@ -35,7 +35,8 @@ MAGIC, LAYOUT = 20261213.0, 1.0
 # mjData.userdata slots (enum U_*)
 (U_FIN, U_FIN_CMD, U_RUDDER, U_CURRENT, U_DIST, U_FIN_LIMIT, U_FIN_TAU, U_FIN_RATE, U_SINE_AMP, U_SINE_FREQ,
  U_SINE_WHERE, U_SINE_MOMENT) = (0, 1, 2, 3, 6, 12, 13, 14, 15, 16, 17, 18)
-(U_HDG_ON, U_HDG_REF, U_HDG_KV, U_HDG_KR, U_HDG_KPSI, U_HDG_KI, U_HDG_INT, U_RUDDER_LIMIT, U_COUNT) = range(19, 28)
+(U_HDG_ON, U_HDG_REF, U_HDG_KV, U_HDG_KR, U_HDG_KPSI, U_HDG_KI, U_HDG_INT, U_RUDDER_LIMIT, U_FIN_DELAY_N, U_FIN_DELAY_AT,
+ U_COUNT) = range(19, 30)  # then the fin command's delay line (U_FIN_DELAY_N slots)
 SINE_WHERE = {"none": 0.0, "fin": 1.0, "pitch-moment": 2.0}
 BACKEND_NATIVE, BACKEND_PYTHON = 1.0, 0.0
 CFLAGS = ["-O2", "-fPIC", "-shared", "-std=c11", "-fno-fast-math"]

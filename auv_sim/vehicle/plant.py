@@ -29,7 +29,7 @@ from .. import models
 from ..common import arguments as arg
 from ..common.interrupts import deferred_signals
 from . import native, passive
-from .actuator import FinActuator, FinConfig
+from .actuator import DelayLine, FinActuator, FinConfig
 from .coefficients import CoefficientSet, inertia_about_cg, resolve
 from .heading import HeadingGains, wrap_pi
 from .hydrodynamics import Effects, Hydrodynamics, cross
@@ -98,11 +98,11 @@ class VehicleState:
 
 
 def build_model(model_path: Path = MODEL_PATH, *, timestep_s: float = 0.01, integrator: str = "RK4",
-                parameter_size: int = 0) -> mujoco.MjModel:
+                parameter_size: int = 0, delay_steps: int = 0) -> mujoco.MjModel:
     """The physics model of a vehicle MJCF: the fin and rudder bodies, which only show the fin angle,
     are dropped (recordings draw them from the fin signal); contact and constraint stages are
     disabled (nothing collides); a custom numeric for the plant's coefficients and the userdata
-    for its inputs are added."""
+    for its inputs (and ``delay_steps`` slots for the fin command's delay line) are added."""
     spec = mujoco.MjSpec.from_file(str(model_path))
     for name in STERN_PLANES + RUDDERS:
         with contextlib.suppress(Exception):
@@ -116,7 +116,7 @@ def build_model(model_path: Path = MODEL_PATH, *, timestep_s: float = 0.01, inte
         numeric = spec.add_numeric()
         numeric.name = native.NUMERIC
         numeric.data = np.zeros(parameter_size)
-        spec.nuserdata = native.U_COUNT
+        spec.nuserdata = native.U_COUNT + delay_steps
     return spec.compile()
 
 
@@ -177,8 +177,10 @@ class RemusPlant:
         cs = resolve(coefficients)
         self.hydro = Hydrodynamics(cs, effects)
         self.effects = effects
+        cfg = fin if fin is not None else FinConfig(limit_rad=cs.fin_limit_rad)
+        n_delay = cfg.delay_steps(timestep_s)
         self.model = m = build_model(model_path, timestep_s=timestep_s, integrator=integrator,
-                                     parameter_size=native.parameter_size(self.hydro))
+                                     parameter_size=native.parameter_size(self.hydro), delay_steps=n_delay)
         self._body = m.body("remus").id
         jnt = m.joint("root")
         self._qpos0, self._dof0 = int(jnt.qposadr[0]), int(jnt.dofadr[0])
@@ -187,8 +189,10 @@ class RemusPlant:
                              f"nq = {m.nq}, nv = {m.nv}: use backend='numpy'")
         self.data = d = mujoco.MjData(m)
         ud = d.userdata
-        cfg = fin if fin is not None else FinConfig(limit_rad=cs.fin_limit_rad)
         self.fin = FinActuator(cfg, state=ud[native.U_FIN:native.U_FIN + 2])
+        ud[native.U_FIN_DELAY_N] = n_delay
+        self.delay = DelayLine(n_delay, ud[native.U_COUNT:native.U_COUNT + n_delay],
+                               ud[native.U_FIN_DELAY_AT:native.U_FIN_DELAY_AT + 1])
         ud[native.U_FIN_LIMIT] = cfg.limit_rad
         ud[native.U_FIN_TAU] = cfg.time_constant_s
         ud[native.U_FIN_RATE] = cfg.rate_limit_rad_s if cfg.rate_limit_rad_s is not None else -1.0
@@ -383,6 +387,7 @@ class RemusPlant:
             self.data.userdata[native.U_HDG_INT] = 0.0
             self.data.userdata[native.U_RUDDER] = 0.0
         self.fin.reset(fin_rad)
+        self.delay.reset(self.fin.angle_rad)
         self.set_state(np.array([x_m, 0.0, depth_m]), euler_to_quat(phi_rad, theta_rad, 0.0),
                        np.array([u, 0.0, w_mps]), np.array([0.0, q_rad_s, 0.0]))
         return self.state()
@@ -538,7 +543,7 @@ class RemusPlant:
         for i in range(n_steps):
             lg[0], lg[1:1 + nq], lg[1 + nq:] = d.time, d.qpos, d.qvel
             before = [w.number for w in warnings_]
-            self.fin.update(self._sine_command(fin_cmd_rad), dt)
+            self.fin.update(self._sine_command(self.delay.push(fin_cmd_rad)), dt)
             if d.userdata[native.U_HDG_ON]:
                 self._heading_update(dt)
             mujoco.mj_step(m, d)

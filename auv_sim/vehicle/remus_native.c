@@ -25,8 +25,10 @@ enum {
 enum {
   U_FIN, U_FIN_CMD, U_RUDDER, U_CURRENT, U_DIST = U_CURRENT + 3, U_FIN_LIMIT = U_DIST + 6, U_FIN_TAU,
   U_FIN_RATE, U_SINE_AMP, U_SINE_FREQ, U_SINE_WHERE, U_SINE_MOMENT,
-  U_HDG_ON, U_HDG_REF, U_HDG_KV, U_HDG_KR, U_HDG_KPSI, U_HDG_KI, U_HDG_INT, U_RUDDER_LIMIT, U_COUNT
+  U_HDG_ON, U_HDG_REF, U_HDG_KV, U_HDG_KR, U_HDG_KPSI, U_HDG_KI, U_HDG_INT, U_RUDDER_LIMIT,
+  U_FIN_DELAY_N, U_FIN_DELAY_AT, U_COUNT
 };
+/* after U_COUNT: the fin command's delay line, U_FIN_DELAY_N commands (fin_delay) */
 /* U_SINE_WHERE: 0 none, 1 added to the fin command, 2 as the pitch moment that much fin gives */
 #define NFEAT_FIXED 9 /* nu|nu| (6) + u^2 ds + u^2 dr + 1 */
 #define MAX_PAIRS 32
@@ -170,6 +172,19 @@ static void fin_update(mjtNum* u, mjtNum cmd, mjtNum dt) {
   u[U_FIN_CMD] = cmd;
 }
 
+/* The fin command's transport delay (FinConfig.delay_s, DelayLine in actuator.py): a ring of n
+ * commands after the fixed slots, U_FIN_DELAY_AT the oldest; returns the command stored n steps
+ * ago and stores cmd in its place. n = 0 (or a ring the userdata cannot hold) passes cmd through. */
+static mjtNum fin_delay(const mjModel* m, mjtNum* u, mjtNum cmd) {
+  int n = (int)u[U_FIN_DELAY_N];
+  if (n <= 0 || U_COUNT + n > m->nuserdata) return cmd;
+  int at = (int)u[U_FIN_DELAY_AT];
+  mjtNum out = u[U_COUNT + at];
+  u[U_COUNT + at] = cmd;
+  u[U_FIN_DELAY_AT] = (mjtNum)((at + 1) % n);
+  return out;
+}
+
 /* The heading hold (auv_sim/vehicle/heading.py designs it; HeadingHold.update is the same in Python):
  * over one physics step the rudder is held at -(k_v v + k_r r + k_psi e + k_i int e), e = psi - psi_ref
  * wrapped to (-pi, pi], v the body-frame sway and r the yaw rate at the step's start, saturated at
@@ -217,10 +232,10 @@ static int step_rows(const mjModel* m, mjData* d, int n, mjtNum fin_cmd, mjtNum*
     memcpy(last_good + 1 + nq, d->qvel, sizeof(mjtNum) * nv);
     if (native) {
       mjtNum* u = d->userdata;
-      mjtNum cmd = fin_cmd;
+      mjtNum cmd = fin_delay(m, u, fin_cmd);
       if (u[U_SINE_WHERE] != 0) { /* the same arithmetic as Disturbances.sine_rad, at the step's start */
         mjtNum s = u[U_SINE_AMP] * sin(u[U_SINE_FREQ] * d->time);
-        if (u[U_SINE_WHERE] == 1) cmd = fin_cmd + s;
+        if (u[U_SINE_WHERE] == 1) cmd = cmd + s;
         else u[U_DIST + 4] = u[U_SINE_MOMENT] * s;
       }
       fin_update(u, cmd, dt);
