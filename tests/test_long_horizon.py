@@ -48,7 +48,7 @@ def test_bounded_mrac_stays_bounded_and_quiet_for_300s(scale):
     drift = np.nanmax(r.telemetry["gain_change_norm"])
     assert drift <= np.linalg.norm(c.gain_box) + 1e-12  # inside the design's box by construction
     history = margin_history(c, DESIGN, r.telemetry, r["t"], 0.1)
-    assert worst(history)[2] > 0.2  # the loop frozen at any second of the run keeps 0.2 s of delay margin
+    assert worst(history, frozen=True)[2] > 0.2  # the loop frozen at any second keeps 0.2 s of delay margin
     assert model_following(r) < 0.05
     for t_hold, depth in STEPS:  # every commanded depth held within 2 cm before the next command
         end = min([t for t, _ in STEPS if t > t_hold], default=300.0)
@@ -94,7 +94,7 @@ def test_adaptive_defaults_on_the_nonlinear_plant_for_300s(name):
     assert m.fin_reversals_per_s < MAX_REVERSALS_PER_S
     assert m.max_yaw_deg < 1.0
     if name == "mrac-step":  # frozen every second on the design model: the box keeps 0.17 s; the law
-        assert m.worst_delay_margin_s > 0.1  # before the remedy reaches 0.007 s, sigma alone 0.005 s
+        assert m.frozen_delay_margin_s > 0.1  # before the remedy reaches 0.007 s, sigma alone 0.005 s
     for t_hold, depth in STEPS:
         end = min([t for t, _ in STEPS if t > t_hold], default=300.0)
         window = (r["t"] > end - 5.0) & (r["t"] <= end)
