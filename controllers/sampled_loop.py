@@ -206,7 +206,7 @@ def margins(a, b, c, period_s: float, grid: int = GRID) -> LoopMargins:
     def bisect(i: int, value) -> float:
         lo, hi = math.log(w[i]), math.log(w[i + 1])
         v_lo = value(w[i])
-        for _ in range(50):
+        for _ in range(36):  # a grid interval (0.01 in log omega) to 1.5e-13 relative
             mid = 0.5 * (lo + hi)
             if (value(math.exp(mid)) < 0) == (v_lo < 0):
                 lo = mid

@@ -3,6 +3,7 @@ conformed to, finite observations that share no memory, rewards in [0, 1], episo
 time limit (or with discount 0 on a broach or a divergence), determinism under a seed; dm_env's
 conformance mixin; and MRAC through the environment against ``auv-sim run``."""
 
+import dataclasses
 import math
 from pathlib import Path
 
@@ -120,7 +121,7 @@ def test_mrac_through_the_environment_is_auv_sim_run():
                         h["theta"], step_time_s=sc.command.step_time_s, step_m=sc.command.final_m,
                         fin_cmd=h["fin_cmd"], roll=h["phi"], yaw=h["psi"],
                         drift=r.telemetry["gain_change_norm"])  # (the margins come from the run's telemetry)
-    margins = ("worst_gain_margin", "worst_phase_margin_deg", "worst_delay_margin_s")
+    margins = [f.name for f in dataclasses.fields(metrics.RunMetrics)][-9:]  # the real and frozen-gain margins
     ours = {k: v for k, v in m.as_dict().items() if k not in margins}
     assert ours == {k: v for k, v in exp.metrics.as_dict().items() if k not in margins}
 
