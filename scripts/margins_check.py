@@ -2,6 +2,9 @@
 shipped controller and hold: the table in docs/controllers.md ("Margins of the real loop").
 
     python scripts/margins_check.py [--dt 0.002] [--holds 0 1 3 10] [--jobs 1] [--controllers mrac ...]
+                                    [--no-bisection]
+
+About 15 minutes with --jobs 2 on a loaded 2-core machine for the default set.
 
 Real loop: controllers/sampled_loop.py at the hold, on the design model, at the physics step
 ``--dt`` the runs use. Frozen-gain: controllers/margins.py (continuous time, no sample-and-hold)
@@ -16,11 +19,13 @@ import math
 from concurrent.futures import ProcessPoolExecutor
 
 
-SCENARIOS = {"mrac": "mrac-step", "nn-mrac": "nn-mrac-step", "pid": "pid-step", "lqr": "lqr-step"}
+SCENARIOS = {"mrac": "mrac-step", "nn-mrac": "nn-mrac-step", "nn-mrac-offline": "nn-mrac-offline-step",
+             "pid": "pid-step", "lqr": "lqr-step"}
+DEFAULT = ["mrac", "nn-mrac", "pid", "lqr"]
 
 
 def one(job):
-    name, hold, dt = job
+    name, hold, dt, bisect = job
     from auv_sim.controllers.margins import margins as frozen
     from auv_sim.controllers.sampled_loop import hold_margins
     from auv_sim.experiments.experiment import build_controller, design_model
@@ -43,7 +48,8 @@ def one(job):
     fz = frozen(model.A, model.B[:, 0], fb[0], fb[1], 0.1)
     row = {"controller": name, "hold": hold, "real": real, "residual": hp.residual, "frozen": fz}
     for kind, sc in (("linear", lin), ("nonlinear", hold_scenario(base, hold, dt_s=dt))):
-        row[kind] = (smallest_delay(sc), fin_gain_limit(sc, "upper"), fin_gain_limit(sc, "lower"))
+        row[kind] = ((smallest_delay(sc), fin_gain_limit(sc, "upper"), fin_gain_limit(sc, "lower")) if bisect
+                     else (math.nan,) * 3)
     return row
 
 
@@ -61,10 +67,11 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--dt", type=float, default=0.002, help="physics step (s) of the runs and the linearisation")
     ap.add_argument("--holds", type=float, nargs="+", default=[0.0, 1.0, 3.0, 10.0])
-    ap.add_argument("--controllers", nargs="+", default=list(SCENARIOS), choices=list(SCENARIOS))
+    ap.add_argument("--controllers", nargs="+", default=DEFAULT, choices=list(SCENARIOS))
     ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--no-bisection", action="store_true", help="the linearisations only (seconds, not minutes)")
     a = ap.parse_args(argv)
-    jobs = [(c, h, a.dt) for c in a.controllers for h in a.holds]
+    jobs = [(c, h, a.dt, not a.no_bisection) for c in a.controllers for h in a.holds]
     with ProcessPoolExecutor(a.jobs) as pool:
         rows = list(pool.map(one, jobs)) if a.jobs > 1 else list(map(one, jobs))
     print(f"physics step {a.dt:g} s; delays in s; gain margins are factors on the fin effectiveness (up / down)\n")

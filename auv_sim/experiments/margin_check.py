@@ -7,13 +7,16 @@ starts 0.05 deg bow-down of its start state (the kick a 0 m hold needs: nothing 
 small, because the adaptive laws are not linear: MRAC's products of errors damp a 0.5 deg kick's
 motion enough to move its 0 m delay margin from 0.008-0.010 s to 0.012 s on the linear plant),
 the command ramps at 0.1 m/s to the hold depth, and the run lasts SETTLE_S beyond the ramp plus
-two windows of WINDOW_S. "Destabilised": the run diverges or leaves its envelope, or the commanded
-fin's RMS about its mean in the last window is at least that of the window before (the motion
-does not decay) and above FLOOR_DEG (rounding-level dither is not an oscillation), or it is above
-LIMIT_CYCLE_DEG (a sustained oscillation of that size is a failure whatever its trend: on the
-nonlinear plant saturation turns growth into a limit cycle). Near the boundary the growth per
-window is slow, so the bisection's answer is the point where the motion stops decaying over
-WINDOW_S: an instability slower than that is called stable (it errs on the side of the run).
+two windows of WINDOW_S. "Destabilised": the run diverges or leaves its envelope; or the commanded
+fin's oscillation (its RMS about a parabola fitted over the window: a slow tail such as LQR's
+integrator's 80 s mode is a trend there, not an oscillation; the loops' crossovers are 1-11
+rad/s, periods of 6 s or less, which survive the fit) in the last window is at least that
+of the window before (it does not decay) and above FLOOR_DEG (rounding-level dither is not an
+oscillation), or above LIMIT_CYCLE_DEG (a sustained oscillation of that size is a failure whatever
+its trend: on the nonlinear plant saturation turns growth into a limit cycle); or the depth error's
+peak more than doubles from one window to the next, beyond DRIFT_M (a divergence that does not
+oscillate). Near the boundary the growth per window is slow, so the bisection's answer is where
+the motion stops decaying over WINDOW_S: an instability slower than that is called stable.
 
 Fin effectiveness is scaled in the plant by the coefficient group "fins" ([plant] scale.fins:
 Z_uuds, M_uuds, and the rudder's Y_uudr, N_uudr, on the nonlinear set; Z_ds, M_ds on a linear
@@ -35,8 +38,9 @@ RAMP_M_S = 0.1
 SETTLE_S = 20.0
 WINDOW_S = 20.0
 KICK_RAD = math.radians(0.05)
-FLOOR_DEG = 1e-5
+FLOOR_DEG = 1e-4
 LIMIT_CYCLE_DEG = 1.0
+DRIFT_M = 0.01
 
 
 def hold_scenario(sc, depth_m: float, *, kind: str | None = None, dt_s: float | None = None):
@@ -57,7 +61,7 @@ def hold_scenario(sc, depth_m: float, *, kind: str | None = None, dt_s: float | 
 
 
 def hold_run(sc, *, delay_s: float = 0.0, fin_gain: float = 1.0):
-    """(destabilised, RMS of the commanded fin about its mean in the last two windows (deg)) of a
+    """(destabilised, the commanded fin's oscillation in the last two windows (deg)) of a
     hold scenario from :func:`hold_scenario` with an added delay and fin effectiveness."""
     from .experiment import _prepare
 
@@ -75,13 +79,17 @@ def hold_run(sc, *, delay_s: float = 0.0, fin_gain: float = 1.0):
     finally:
         p.plant.close()
     t, u = res["t"], np.degrees(res["controller_cmd"])
+    err = np.abs(res["z"] - res["depth_cmd"])
     end = t[-1]
-    rms = []
+    osc, drift = [], []
     for lo, hi in ((end - 2 * WINDOW_S, end - WINDOW_S), (end - WINDOW_S, end + 1e-9)):
-        w = u[(t >= lo) & (t < hi)]
-        rms.append(float(np.sqrt(np.mean((w - w.mean()) ** 2))))
-    late = rms[1]
-    return bool((late >= rms[0] and late > FLOOR_DEG) or late > LIMIT_CYCLE_DEG), (rms[0], late)
+        w = (t >= lo) & (t < hi)
+        line = np.polyval(np.polyfit(t[w] - lo, u[w], 2), t[w] - lo)
+        osc.append(float(np.sqrt(np.mean((u[w] - line) ** 2))))
+        drift.append(float(np.max(err[w])))
+    late = osc[1]
+    diverging = drift[1] > 2 * drift[0] and drift[1] > DRIFT_M
+    return bool((late >= osc[0] and late > FLOOR_DEG) or late > LIMIT_CYCLE_DEG or diverging), (osc[0], late)
 
 
 def smallest_delay(sc, max_delay_s: float = 0.5) -> float:
