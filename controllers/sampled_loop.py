@@ -83,7 +83,7 @@ def plant_period(model, period_s: float, dt_s: float = 0.01, tau_s: float = 0.1,
     """P, Q of LinearPlant's physics steps over one control period: per step the delay line shifts,
     the fin moves (target - fin) (1 - e^{-dt/tau}) towards the command it delivers, and
     x+ = Phi x + Gamma fin+ (FinActuator.update, LinearPlant.advance)."""
-    n_sub = int(round(period_s / dt_s))
+    n_sub = round(period_s / dt_s)
     if n_sub < 1 or abs(n_sub * dt_s - period_s) > 1e-9:
         raise ValueError(f"the control period {period_s:g} s is not a whole number of physics steps of {dt_s:g} s")
     phi, gam = zoh(model.A, model.B, dt_s)
@@ -219,7 +219,7 @@ def margins(a, b, c, period_s: float, grid: int = GRID) -> LoopMargins:
     for i in np.flatnonzero(np.diff(turns) != 0):
         level = max(turns[i], turns[i + 1]) * 2 * math.pi - math.pi
         ref = resp[i]
-        wi = bisect(i, lambda om: ph[i] + np.angle(at(om) / ref) - level)
+        wi = bisect(i, lambda om, i=i, ref=ref, level=level: ph[i] + np.angle(at(om) / ref) - level)
         gains.append(1.0 / abs(at(wi)))
     end = resp[-1]  # L is real at pi / T: a crossing there if it is negative
     if end.real < 0 and abs(end.imag) <= 1e-9 * abs(end):
@@ -282,7 +282,7 @@ def hold_point(ctrl, model, depth_m: float, *, fin=None, dt_s: float = 0.01, max
     plant = plant_period(model, ctrl.period_s, dt_s, fin_tau, delay_steps)
     ctrl.reset()
     x_star = np.array([0.0, 0.0, float(depth_m), 0.0])
-    per_s = int(round(1.0 / ctrl.period_s))
+    per_s = round(1.0 / ctrl.period_s)
     u, last = 0.0, None
     for _ in range(int(max_settle_s)):
         for _ in range(per_s):

@@ -18,7 +18,6 @@ import argparse
 import math
 from concurrent.futures import ProcessPoolExecutor
 
-
 SCENARIOS = {"mrac": "mrac-step", "nn-mrac": "nn-mrac-step", "nn-mrac-offline": "nn-mrac-offline-step",
              "pid": "pid-step", "lqr": "lqr-step"}
 DEFAULT = ["mrac", "nn-mrac", "pid", "lqr"]
@@ -27,7 +26,7 @@ DEFAULT = ["mrac", "nn-mrac", "pid", "lqr"]
 def one(job):
     name, hold, dt, bisect = job
     from auv_sim.controllers.margins import margins as frozen
-    from auv_sim.controllers.sampled_loop import hold_margins
+    from auv_sim.controllers.sampled_loop import clone, hold_margins
     from auv_sim.experiments.experiment import build_controller, design_model
     from auv_sim.experiments.margin_check import fin_gain_limit, hold_scenario, smallest_delay
     from auv_sim.experiments.scenario import load
@@ -38,8 +37,6 @@ def one(job):
     model = design_model(lin)
     ctrl, _ = build_controller(lin, model)
     real, hp = hold_margins(ctrl, model, hold, fin=FinConfig(limit_rad=model.fin_limit_rad), dt_s=dt)
-    from auv_sim.controllers.sampled_loop import clone
-
     at = clone(ctrl)
     at.load_state_vector(hp.c)
     if hasattr(at, "loop"):  # the gains MRAC holds there, K(0) + K_x,i (frozen_feedback reads them)

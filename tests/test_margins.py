@@ -15,6 +15,9 @@ from auv_sim.experiments.scenario import load  # noqa: E402
 from auv_sim.vehicle import linear  # noqa: E402
 from auv_sim.controllers import make_controller  # noqa: E402
 from auv_sim.controllers.margins import loop, margins  # noqa: E402
+from auv_sim.controllers.sampled_loop import (clone, hold_margins, hold_point, margins as loop_margins,  # noqa: E402
+                                              open_loop, plant_period, spectrum)
+from auv_sim.vehicle.actuator import FinConfig  # noqa: E402
 
 
 @pytest.mark.parametrize("design", ["prestero-table-9.3", "prestero-appb"])
@@ -55,10 +58,6 @@ def test_margins_are_telemetry_and_metrics():
 
 
 # -- the real sampled loop (controllers/sampled_loop.py) ------------------------------------------
-
-from auv_sim.controllers.sampled_loop import (clone, hold_margins, hold_point, margins as loop_margins,  # noqa: E402
-                                              open_loop, plant_period, spectrum)
-from auv_sim.vehicle.actuator import FinConfig  # noqa: E402
 
 DESIGN = linear.from_coefficients("prestero-appb")
 MRAC_SHIPPED = {"saturation": "hedge", "bias_gain": 0.2}  # scenarios/mrac-step.toml

@@ -75,7 +75,7 @@ def real_margin_history(controller, model, signals: dict, fin, dt_s: float, dist
         return {}
     ctrl = clone(controller)
     ctrl.reset()
-    n_sub = int(round(ctrl.period_s / dt_s))
+    n_sub = round(ctrl.period_s / dt_s)
     d = fin.delay_steps(dt_s)
     plant = plant_period(model, ctrl.period_s, dt_s, fin.time_constant_s, d)
     x_all = np.column_stack([signals[k] for k in ("w", "q", "z", "theta")])

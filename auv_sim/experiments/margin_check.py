@@ -99,7 +99,7 @@ def smallest_delay(sc, max_delay_s: float = 0.5) -> float:
     if hold_run(sc)[0]:
         return 0.0
     lo, hi = 0, 1
-    cap = int(round(max_delay_s / dt))
+    cap = round(max_delay_s / dt)
     while not hold_run(sc, delay_s=hi * dt)[0]:
         lo, hi = hi, hi * 2
         if lo >= cap:

@@ -34,7 +34,7 @@ class FinConfig:
 
     def delay_steps(self, dt_s: float) -> int:
         """``delay_s`` in physics steps of ``dt_s``; a ValueError where it is not a whole number of them."""
-        n = int(round(self.delay_s / dt_s))
+        n = round(self.delay_s / dt_s)
         if abs(n * dt_s - self.delay_s) > 1e-9 * max(1.0, self.delay_s):
             raise ValueError(f"fin delay_s = {self.delay_s:g} s is not a whole number of physics steps of {dt_s:g} s")
         return n
