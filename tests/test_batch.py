@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from auv_sim.experiments.experiment import run_scenario, run_scenarios
+from auv_sim.experiments.loop_margins import REAL_KEYS
 from auv_sim.experiments.scenario import load
 from auv_sim.controllers.base import LoopedBatch
 
@@ -31,6 +32,10 @@ def same(a, b, tol: float = 0.0) -> float:
             assert x.shape == y.shape, k
             assert (np.isnan(x) == np.isnan(y)).all(), k
             d = np.abs(x - y)
+            if tol and k in REAL_KEYS:  # the real loop's margins: central differences of the law show the
+                # trajectories' rounding at about 1e-8 relative (docs/controllers.md, "Margins of the real loop")
+                assert np.nanmax(d / np.maximum(1.0, np.abs(y)), initial=0.0) <= 1e-6, k
+                continue
             if k in ("phi", "psi"):
                 d = np.abs(np.angle(np.exp(1j * (x - y))))
             worst = max(worst, float(np.nanmax(d, initial=0.0)))
