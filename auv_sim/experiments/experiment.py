@@ -9,7 +9,13 @@ from pathlib import Path
 
 from ..vehicle import linear
 from . import metrics
-from .closed_loop import ClosedLoopDiverged, Envelope, RunInterrupted, RunResult, run_closed_loop
+from .closed_loop import (
+    ClosedLoopDiverged,
+    Envelope,
+    RunInterrupted,
+    RunResult,
+    run_closed_loop,
+)
 from .scenario import Scenario
 
 # Exit status of a run that diverged or left its envelope (bad input is 2, an interrupt 128 + signal).
@@ -87,7 +93,7 @@ def run_scenario(sc: Scenario, *, record_path: Path | None = None, progress: boo
 
 
 def run_scenarios(scenarios: list[Scenario], *, batch: bool = True,
-                  record_paths: "list[Path | None] | None" = None, with_margins: bool = True) -> list[Experiment]:
+                  record_paths: list[Path | None] | None = None, with_margins: bool = True) -> list[Experiment]:
     """Run many scenarios, in order (recordings where ``record_paths`` names them). With ``batch``,
     those that can share a batched loop (the native nonlinear plant, one controller class with
     equal settings, one timestep and duration) run together through
@@ -186,12 +192,16 @@ def _finish(sc: Scenario, model, ctrl, plant, outcome, seconds: float, record_pa
         res = outcome
     res.meta.update(scenario=sc.name, controller=ctrl.name, plant=sc.plant.kind,
                     coefficients=plant.coefficients.name, design=model.source, status=status, error=error)
-    history = {}
+    history, margins = {}, (math.nan,) * 9
     if with_margins:
-        from .loop_margins import margin_history, worst
+        from .loop_margins import margin_history, worst, worst_real
 
-        history = margin_history(ctrl, model, res.telemetry, res["t"], sc.plant.fin_time_constant_s)
+        history = margin_history(ctrl, model, res.telemetry, res["t"], sc.plant.fin_time_constant_s,
+                                 signals=res.signals, fin=plant.fin.config, dt_s=sc.physics_timestep_s,
+                                 disturbances=sc.disturbance)
         res.telemetry.update(history)
+        gm, up, lo, pm, dm, rho = worst_real(history)
+        margins = (gm, pm, dm, up, lo, rho, *worst(history, frozen=True))
     rec = None
     if record_path is not None:
         from .recording import write_recording
@@ -202,8 +212,7 @@ def _finish(sc: Scenario, model, ctrl, plant, outcome, seconds: float, record_pa
         m = metrics.compute(res["t"], res["z"], res["depth_cmd"], res["depth_ref"], res["fin"],
                             res.fin_limit_rad, res["theta"], step_time_s=sc.command.step_time_s,
                             step_m=sc.command.final_m, fin_cmd=res["fin_cmd"], roll=res["phi"], yaw=res["psi"],
-                            drift=drift_history(res.telemetry), margins=worst(history) if history else
-                            (math.nan,) * 3)
+                            drift=drift_history(res.telemetry), margins=margins)
     exp = Experiment(sc, res, m, rec, seconds, error, status)
     if interrupted is not None:
         interrupted.experiment = exp

@@ -76,7 +76,7 @@ class Resolved:
         lim = math.radians(p.fin_limit_deg) if p.fin_limit_deg else self.plant_coefficients.fin_limit_rad
         rate = p.fin_rate_limit_deg_s
         self.fin = FinConfig(limit_rad=lim, time_constant_s=p.fin_time_constant_s,
-                             rate_limit_rad_s=math.radians(rate) if rate else None)
+                             rate_limit_rad_s=math.radians(rate) if rate else None, delay_s=p.input_delay_s)
         self._initial = self._part(("initial", self._plant_set.key, p.kind, p.start, lim), self._trim)
         self.envelope = sc.envelope.engine()
         self.start_depth_m = float(p.start_depth_m)
