@@ -75,16 +75,17 @@ def frequency_response(aa, bb, cc, omega=OMEGA) -> np.ndarray:
     return np.linalg.solve(sys, np.broadcast_to(bb.astype(complex), (len(omega), m))[..., None])[..., 0] @ cc
 
 
-def margins(a, b, k_x, k_int: float = 0.0, tau_s: float = 0.1) -> Margins:
-    """The margins of the frozen loop (see the module docstring): crossovers bracketed on a 600-point
-    logarithmic grid, then located by bisection on L itself."""
-    aa, bb, cc = loop(np.asarray(a, float), np.ravel(b).astype(float), np.asarray(k_x, float), float(k_int), tau_s)
-    w = OMEGA
-    resp = frequency_response(aa, bb, cc, w)
+def crossings(w: np.ndarray, response) -> tuple[list[float], list[tuple[float, float, float]]]:
+    """Where the loop gain L = ``response(omega)`` (arrays of omega) crosses -180 deg and |L| = 1,
+    bracketed on the grid ``w`` and located by bisection on L itself: (the gain factor 1 / |L| at
+    each phase crossover, [(phase margin (deg), delay margin (s), omega (rad/s)) at each gain
+    crossover]). Shared by the frozen-gain margins here and the sampled loop's
+    (controllers/sampled_loop.py)."""
+    resp = response(w)
     mag, ph = np.abs(resp), np.unwrap(np.angle(resp))
 
     def at(omega: float) -> complex:
-        return complex(frequency_response(aa, bb, cc, np.array([omega]))[0])
+        return complex(response(np.array([omega]))[0])
 
     def bisect(i: int, value) -> float:
         """The omega in [w[i], w[i+1]] where value(omega) changes sign (value(w[i]) < 0 side kept)."""
@@ -98,22 +99,39 @@ def margins(a, b, k_x, k_int: float = 0.0, tau_s: float = 0.1) -> Margins:
                 hi = mid
         return math.exp(0.5 * (lo + hi))
 
-    gm = math.inf
+    gains = []
     turns = np.floor((ph + math.pi) / (2 * math.pi))  # the unwrapped phase passes -180 deg + k 360 deg
     for i in np.flatnonzero(np.diff(turns) != 0):
         level = max(turns[i], turns[i + 1]) * 2 * math.pi - math.pi
         ref = resp[i]
-        wi = bisect(i, lambda om: ph[i] + np.angle(at(om) / ref) - level)
-        g = 1.0 / abs(at(wi))
-        if abs(math.log(g)) < abs(math.log(gm)):
-            gm = g
-    pm, dm, wc = math.inf, math.inf, math.nan
-    lm = np.log(mag)
+        wi = bisect(i, lambda om, i=i, ref=ref, level=level: ph[i] + np.angle(at(om) / ref) - level)
+        gains.append(1.0 / abs(at(wi)))
+    crossovers = []
+    with np.errstate(divide="ignore"):
+        lm = np.log(mag)
     for i in np.flatnonzero(np.diff(np.sign(lm)) != 0):
         wi = bisect(i, lambda om: math.log(abs(at(om))))
         lag = (np.angle(at(wi)) + math.pi) % (2 * math.pi)  # rad of pure lag that reaches -1
-        p = math.degrees(lag if lag <= math.pi else lag - 2 * math.pi)
+        crossovers.append((math.degrees(lag if lag <= math.pi else lag - 2 * math.pi), lag / wi, wi))
+    return gains, crossovers
+
+
+def nearest_phase_margin(crossovers) -> tuple[float, float, float]:
+    """(the phase margin of least size (deg), the smallest delay margin (s), the crossover of that
+    phase margin (rad/s)) over the gain crossovers of :func:`crossings`; inf, inf, NaN without any."""
+    pm, dm, wc = math.inf, math.inf, math.nan
+    for p, d, wi in crossovers:
         if abs(p) < abs(pm):
             pm, wc = p, wi
-        dm = min(dm, lag / wi)
+        dm = min(dm, d)
+    return pm, dm, wc
+
+
+def margins(a, b, k_x, k_int: float = 0.0, tau_s: float = 0.1) -> Margins:
+    """The margins of the frozen loop (see the module docstring): crossovers bracketed on a 600-point
+    logarithmic grid, then located by bisection on L itself."""
+    aa, bb, cc = loop(np.asarray(a, float), np.ravel(b).astype(float), np.asarray(k_x, float), float(k_int), tau_s)
+    gains, crossovers = crossings(OMEGA, lambda omega: frequency_response(aa, bb, cc, omega))
+    gm = min(gains, key=lambda g: abs(math.log(g)), default=math.inf)
+    pm, dm, wc = nearest_phase_margin(crossovers)
     return Margins(gm, pm, dm, wc)

@@ -34,6 +34,8 @@ import numpy as np
 
 from auv_sim.vehicle.linear import zoh
 
+from .margins import crossings, nearest_phase_margin
+
 NEUTRAL_TOL = 1e-7        # |lambda - 1| below this: a neutral mode (central differences err ~1e-10)
 REL_STEP = 1e-6           # central-difference step, times max(1, |s_i|) (see :func:`law_jacobian`)
 OMEGA_LO = 1e-3           # rad/s: the low end of the frequency grid
@@ -197,46 +199,14 @@ def margins(a, b, c, period_s: float, grid: int = GRID) -> LoopMargins:
     nyq = math.pi / period_s
     w = np.append(np.logspace(math.log10(OMEGA_LO), math.log10(nyq), grid)[:-1], nyq)
     response = _response_function(a, b, c, period_s)
-    resp = response(w)
-    mag, ph = np.abs(resp), np.unwrap(np.angle(resp))
-
-    def at(omega: float) -> complex:
-        return complex(response(np.array([omega]))[0])
-
-    def bisect(i: int, value) -> float:
-        lo, hi = math.log(w[i]), math.log(w[i + 1])
-        v_lo = value(w[i])
-        for _ in range(36):  # a grid interval (0.01 in log omega) to 1.5e-13 relative
-            mid = 0.5 * (lo + hi)
-            if (value(math.exp(mid)) < 0) == (v_lo < 0):
-                lo = mid
-            else:
-                hi = mid
-        return math.exp(0.5 * (lo + hi))
-
-    gains = []
-    turns = np.floor((ph + math.pi) / (2 * math.pi))  # the phase passes -180 deg + k 360 deg
-    for i in np.flatnonzero(np.diff(turns) != 0):
-        level = max(turns[i], turns[i + 1]) * 2 * math.pi - math.pi
-        ref = resp[i]
-        wi = bisect(i, lambda om, i=i, ref=ref, level=level: ph[i] + np.angle(at(om) / ref) - level)
-        gains.append(1.0 / abs(at(wi)))
-    end = resp[-1]  # L is real at pi / T: a crossing there if it is negative
+    gains, crossovers = crossings(w, response)
+    end = response(w[-1:])[0]  # L is real at pi / T: a crossing there if it is negative
     if end.real < 0 and abs(end.imag) <= 1e-9 * abs(end):
         gains.append(1.0 / abs(end))
     gains = np.array(gains)
     up = float(gains[gains > 1].min()) if (gains > 1).any() else math.inf
     lo = float(gains[gains < 1].max()) if (gains < 1).any() else 0.0
-    pm, dm, wc = math.inf, math.inf, math.nan
-    with np.errstate(divide="ignore"):
-        lm = np.log(mag)
-    for i in np.flatnonzero(np.diff(np.sign(lm)) != 0):
-        wi = bisect(i, lambda om: math.log(abs(at(om))))
-        lag = (np.angle(at(wi)) + math.pi) % (2 * math.pi)
-        p = math.degrees(lag if lag <= math.pi else lag - 2 * math.pi)
-        if abs(p) < abs(pm):
-            pm, wc = p, wi
-        dm = min(dm, lag / wi)
+    pm, dm, wc = nearest_phase_margin(crossovers)
     if rho >= 1.0:  # an unstable point has no margin at all; its spectral radius says how unstable
         return LoopMargins(1.0, 1.0, 0.0, 0.0, math.nan, rho, neutral)
     return LoopMargins(up, lo, pm, dm, wc, rho, neutral)

@@ -29,8 +29,14 @@ from auv_sim.controllers.base import ControllerBatch
 from ..common.interrupts import deferred_signals, raise_if_interrupted
 from ..vehicle.batch import NONFINITE, OUTSIDE, SHORT, PlantBatch
 from ..vehicle.plant import PlantDiverged
-from .closed_loop import (PITCH_SLACK_RAD, ClosedLoopDiverged, Envelope, _check_log, control_steps,
-                          left_envelope)
+from .closed_loop import (
+    PITCH_SLACK_RAD,
+    ClosedLoopDiverged,
+    Envelope,
+    _check_log,
+    control_steps,
+    left_envelope,
+)
 from .signals import DepthCommand, Disturbances
 
 
@@ -61,7 +67,7 @@ class SteppedPlants:
         self.flag = np.zeros(self.n, dtype=np.intc)
         self._failed: dict[int, PlantDiverged] = {}
 
-    def __enter__(self) -> "SteppedPlants":
+    def __enter__(self) -> SteppedPlants:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -264,20 +270,25 @@ def run_episodes(plants, controller, commands: list[DepthCommand], n_steps: int,
         if live:
             times = plants.rows(int(np.flatnonzero(active)[0]), n + 1)[:, 0]
 
-    def outside(b: int, lo, hi) -> None:
-        """The exact envelope test at row k of an episode the plant flagged (closed_loop.left_envelope)."""
-        raw = plants.rows(b, k + 1)
-        _, _, z, theta = plant_list[b].depth_plane(raw[k])
-        z0 = starts_m[b]
+    def confirm(b: int, found_by) -> None:
+        """Stop episode b where ``found_by()`` (an exact envelope test of its log) finds it outside or
+        non-finite; k + 1 rows are logged."""
         try:
-            found = left_envelope(plant_list[b], raw, k + 1, commands[b], z0, envelopes[b], theta, z, z - z0,
-                                  ops.entry(lo, b), ops.entry(hi, b))
+            found = found_by()
         except ClosedLoopDiverged as e:
             stop(b, ClosedLoopDiverged(str(e)), k + 1)
             return
         if found is not None:
             i, message, kind = found
             stop(b, kind(message), i + 1)
+
+    def outside(b: int, lo, hi) -> None:
+        """The exact envelope test at row k of an episode the plant flagged (closed_loop.left_envelope)."""
+        raw = plants.rows(b, k + 1)
+        _, _, z, theta = plant_list[b].depth_plane(raw[k])
+        z0 = starts_m[b]
+        confirm(b, lambda: left_envelope(plant_list[b], raw, k + 1, commands[b], z0, envelopes[b], theta, z,
+                                         z - z0, ops.entry(lo, b), ops.entry(hi, b)))
 
     try:
         with plants, deferred_signals(), np.errstate(over="ignore", invalid="ignore"):
@@ -334,14 +345,8 @@ def run_episodes(plants, controller, commands: list[DepthCommand], n_steps: int,
                 if progress is not None:
                     progress(m)
             for b in np.flatnonzero(active) if live else ():
-                try:
-                    found = _check_log(plant_list[b], plants.rows(b, k + 1), commands[b], starts_m[b], envelopes[b])
-                except ClosedLoopDiverged as e:
-                    stop(b, ClosedLoopDiverged(str(e)), k + 1)
-                    continue
-                if found is not None:
-                    i, message, kind = found
-                    stop(b, kind(message), i + 1)
+                confirm(b, lambda b=b: _check_log(plant_list[b], plants.rows(b, k + 1), commands[b], starts_m[b],
+                                                  envelopes[b]))
     except KeyboardInterrupt as e:
         ep.interrupted = e
     finally:
