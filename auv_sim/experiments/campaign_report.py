@@ -1,5 +1,6 @@
 """A campaign's report: per controller, and per bin of each drawn value, the failure rate and the
-p5/p50/p95 of settling time, overshoot, RMS error against the command, peak fin and chatter; ECDF
+p5/p50/p95 of settling time, overshoot, RMS error against the command, peak fin, chatter and the mean
+surge speed (a scaled plant at constant thrust runs at another speed); ECDF
 plots of settling time, scatter plots of settling time against each drawn value; the worst
 episodes with the command that replays them."""
 
@@ -17,7 +18,7 @@ from .campaign_store import Store, warn
 FAILED = ("diverged", "left-envelope", "broached")
 FIGURES = (("settling_time_s", "settle (s)"), ("overshoot_pct", "overshoot (%)"),
            ("rms_cmd_error_m", "RMS vs command (m)"), ("peak_fin_deg", "peak fin (deg)"),
-           ("fin_reversals_per_s", "fin reversals (1/s)"))
+           ("fin_reversals_per_s", "fin reversals (1/s)"), ("mean_speed_mps", "mean speed (m/s)"))
 
 
 def _q(values: np.ndarray) -> str:

@@ -37,6 +37,8 @@ def _row(campaign: Campaign, grid_index: int, episode: int, sc, values: dict, ex
         row["fin_reversals_per_s"], row["rms_fin_rate_deg_s"] = fin_chatter(res["t"], res["fin_cmd"])
         drift = drift_history(res.telemetry)
         row["max_gain_drift"] = float(np.nanmax(drift)) if drift is not None and np.isfinite(drift).any() else math.nan
+    u = np.asarray(res["u"], dtype=float)  # the surge speed the episode really ran at (issue 17 item 6)
+    row["mean_speed_mps"] = float(np.mean(u)) if u.size and np.isfinite(u).all() else math.nan
     row["simulated_s"] = float(res["t"][-1]) if len(res["t"]) else 0.0
     row["wall_s"] = exp.seconds
     return row

@@ -58,6 +58,9 @@ class Resolved:
                               lambda b=base: b.get().replaced(**p.overrides))
         self._plant_set = self._part(("scaled", base.key, strict_key(p.scale)),
                                      lambda b=base: resolve(b.get(), p.scale)) if p.scale else base
+        if p.kind == "nonlinear" and p.thrust == "trim" and (p.scale or p.speed_mps is not None):
+            self._plant_set = self._part(("speed held", self._plant_set.key, base.key, strict_key(p.speed_mps)),
+                                         lambda s=self._plant_set, b=base: _speed_held(s.get(), b.get(), p.speed_mps))
         self._design_set = base if p.design == "auto" else named[p.design]
         self._design_model = self._model(self._design_set)
         self._plant_model = self._model(self._plant_set)  # the linear plant's (the same part where the sets are)
@@ -170,6 +173,17 @@ class Resolved:
         if self.heading is not None:
             plant.set_heading_hold(self.heading)
         return plant
+
+
+def _speed_held(cs, base, speed_mps: float | None):
+    """``cs`` with the thrust that flies it level at ``speed_mps`` (None: the level-trim speed of ``base``,
+    the set before ``scale``, at its own X_prop), so a scaled plant keeps the nominal speed."""
+    from ..vehicle.trim import level_trim, thrust_for_speed
+
+    if speed_mps is None and cs.values() == base.values():
+        return cs  # a scale of 1 changes nothing: the thrust stays X_prop to the bit
+    u = level_trim(base).u_mps if speed_mps is None else speed_mps
+    return cs.replaced(X_prop=thrust_for_speed(cs, u))
 
 
 def design_controller(sc: "Scenario", model: linear.LinearModel, where: str):

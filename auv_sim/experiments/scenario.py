@@ -29,6 +29,7 @@ SCENARIO_DIR = Path(__file__).with_name("scenarios")
 MAX_STEPS = 1_000_000
 MAX_TIMESTEP_S = 0.1
 MAX_INPUT_DELAY_S = 1.0  # [plant] input_delay_s: a delay beyond a second is a typo, not a vehicle
+MAX_SPEED_MPS = 3.0  # [plant] speed_mps: about twice the nominal 1.54 m/s (Prestero 2001 Ch. 9); more is a typo
 
 
 class ScenarioError(InputError):
@@ -64,6 +65,11 @@ class PlantSpec:
     # the delay between the controller's command and the fin (a whole number of physics steps);
     # checked here, not yet applied by the plant
     input_delay_s: float = key(0.0, number(0, hi=MAX_INPUT_DELAY_S))
+    # the propeller (nonlinear plant): "trim" sets X_prop so that the plant's own set flies level at
+    # speed_mps (None: the level-trim speed of the set before ``scale``, 1.544 m/s for prestero-appb at
+    # neutral ballast), so scaling the hydrodynamics does not change the speed; "constant" keeps X_prop
+    thrust: str = key("trim", choice("trim", "constant"))
+    speed_mps: float | None = key(None, optional(positive(MAX_SPEED_MPS)))
 
 
 @dataclass(frozen=True)
@@ -215,6 +221,11 @@ def _check_across(c: schema.Checker, v: dict[str, dict[str, Any]], given: dict[s
     if abs(delay / dt - round(delay / dt)) > 1e-9:
         c.fail("plant", "input_delay_s", f"must be a whole number of physics steps ([scenario] "
                f"physics_timestep_s = {dt:g} s)", given["plant"]["input_delay_s"])
+
+    if pl["speed_mps"] is not None and (pl["thrust"] != "trim" or pl["kind"] != "nonlinear"):
+        c.fail("plant", "speed_mps", "needs thrust = \"trim\" on the nonlinear plant (the linear model's speed is its "
+               f"set's U; constant thrust sets no speed), with kind = {pl['kind']!r} and thrust = {pl['thrust']!r}",
+               given["plant"]["speed_mps"])
 
     kind, steps = cmd["kind"], cmd["steps"]
     if kind == "ramp" and cmd["rate_m_s"] <= 0:

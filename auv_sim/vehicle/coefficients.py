@@ -78,12 +78,21 @@ GROUPS: Mapping[str, Mapping[str, tuple[str, ...]]] = MappingProxyType({
         "lift": tuple(_COMBINED),
         "fins": tuple(_FINS),
         "propulsion": tuple(_PROPULSION),
+        # one depth-plane derivative each (issue 17 item 6): the nonlinear term that makes it at u = U
+        "Z_w": ("Z_uw",), "M_w": ("M_uw",), "M_q": ("M_uq",), "Z_ds": ("Z_uuds",), "M_ds": ("M_uuds",),
+        "stern-plane": ("Z_uuds", "M_uuds"),  # the stern plane's effectiveness (the rudder's left alone)
+        "mass": ("m", "W"),  # mass and weight together (W = m g); the inertia is kept
+        "buoyancy": ("B",),
+        "cg-z": ("z_g",),  # the CG's height below the CB (x_g = 0: a CG off the body axes is refused)
     },
     "linear": {
         # every derivative of the paper's Table 1, M_theta included (its +30 % case scales them all)
         "hydrodynamic": tuple({**_LINEAR_HYDRO, **_LINEAR_HYDROSTATIC}),
         "added-mass": ("Z_wdot", "Z_qdot", "M_wdot", "M_qdot"),
         "fins": ("Z_ds", "M_ds"),
+        "Z_w": ("Z_w",), "M_w": ("M_w",), "M_q": ("M_q",), "Z_ds": ("Z_ds",), "M_ds": ("M_ds",),
+        "stern-plane": ("Z_ds", "M_ds"),
+        "mass": ("m",),
     },
 })
 

@@ -2,7 +2,9 @@
 
 With REMUS's 9 N of net buoyancy (B = 308 N, Prestero Table A.1) level flight with prestero-appb needs
 u = 1.426 m/s, a bow-down pitch of -3.6 deg and -12.5 deg of the 13.6 deg stern plane; at neutral
-ballast (B = W) it needs 0 deg of pitch and fin at 1.544 m/s (docs/physics.md).
+ballast (B = W) it needs 0 deg of pitch and fin at 1.544 m/s (docs/physics.md). :func:`thrust_for_speed`
+is the inverse: the constant thrust X_prop that makes a set's level flight go at a given speed (the
+speed-held plant of a scenario, issue 17 item 6).
 """
 
 from __future__ import annotations
@@ -39,19 +41,50 @@ def level_trim(cs: CoefficientSet) -> Trim:
                            version=Path(__file__).read_bytes()))
 
 
+def thrust_for_speed(cs: CoefficientSet, u_mps: float) -> float:
+    """The constant thrust X_prop (N) with which ``cs`` flies level at surge speed ``u_mps``: X = Z = M = 0
+    solved for (X_prop, theta, stern plane) at that u, the set's own X_prop ignored. Cached like
+    :func:`level_trim`."""
+    from pathlib import Path
+
+    from ..common.arguments import number, of_type
+    from ..common.cache import memo_json
+
+    of_type("thrust_for_speed", "cs", cs, CoefficientSet, "a CoefficientSet (auv_sim.load_coefficients(name))")
+    u_mps = number("thrust_for_speed", "u_mps", u_mps, positive=True)
+    key = repr((sorted(cs.values().items()), u_mps))
+    return float(memo_json("thrust", key, lambda: _solve_thrust(cs, u_mps), version=Path(__file__).read_bytes()))
+
+
+def _residuals(cs: CoefficientSet, u: float, th: float, d: float, x_prop: float) -> list[float]:
+    """Prestero's X, Z, M in level flight (q = 0, z_dot = 0) at surge u, pitch th, stern plane d."""
+    W, B, zg, xg, xb, zb = (cs[k] for k in ("W", "B", "z_g", "x_g", "x_b", "z_b"))
+    w = u * math.tan(th)
+    X = -(W - B) * math.sin(th) + cs["X_uu"] * u * abs(u) + x_prop
+    Z = (W - B) * math.cos(th) + cs["Z_ww"] * w * abs(w) + cs["Z_uw"] * u * w + cs["Z_uuds"] * u * u * d
+    M = (-(zg * W - zb * B) * math.sin(th) - (xg * W - xb * B) * math.cos(th) + cs["M_ww"] * w * abs(w)
+         + cs["M_uw"] * u * w + cs["M_uuds"] * u * u * d)
+    return [X, Z, M]
+
+
+def _solve_thrust(cs: CoefficientSet, u: float) -> float:
+    from scipy.optimize import fsolve
+
+    sol, info, ok, msg = fsolve(lambda v: _residuals(cs, u, v[1], v[2], v[0]),
+                                [-cs["X_uu"] * u * u, 0.0, 0.0], full_output=True)
+    if ok != 1:
+        raise CoefficientError(f"{cs.where}: no thrust gives level flight at {u:g} m/s (X = Z = M = 0 has no "
+                               f"solution): {msg}")
+    return float(sol[0])
+
+
 def _solve_trim(cs: CoefficientSet) -> Trim:
     from scipy.optimize import fsolve
 
-    m, W, B, zg, xg, xb, zb = (cs[k] for k in ("m", "W", "B", "z_g", "x_g", "x_b", "z_b"))
+    zg, zb, W, B = cs["z_g"], cs["z_b"], cs["W"], cs["B"]
 
     def res(v):
-        u, th, d = v
-        w = u * math.tan(th)
-        X = -(W - B) * math.sin(th) + cs["X_uu"] * u * abs(u) + cs["X_prop"]
-        Z = (W - B) * math.cos(th) + cs["Z_ww"] * w * abs(w) + cs["Z_uw"] * u * w + cs["Z_uuds"] * u * u * d
-        M = (-(zg * W - zb * B) * math.sin(th) - (xg * W - xb * B) * math.cos(th) + cs["M_ww"] * w * abs(w)
-             + cs["M_uw"] * u * w + cs["M_uuds"] * u * u * d)
-        return [X, Z, M]
+        return _residuals(cs, v[0], v[1], v[2], cs["X_prop"])
 
     sol, info, ok, msg = fsolve(res, [cs["U"], 0.0, 0.0], full_output=True)
     if ok != 1:
