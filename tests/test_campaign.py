@@ -121,6 +121,7 @@ def test_report_and_replay(tmp_path, capsys):
     assert main(["campaign", "report", str(out)]) == 0
     text = (out / "report.md").read_text()
     assert "## Per controller" in text and "| pid [pid-step] | 3 |" in text and "## By plant.scale.hydrodynamic" in text
+    assert "mean speed (m/s) p5 / p50 / p95" in text  # the speed each bin really ran at (issue 17 item 6)
     assert f"auv-sim campaign replay {out} " in text and (out / "ecdf-settling.png").stat().st_size > 1000
     assert (out / "scatter-settling-plant_scale_hydrodynamic.png").stat().st_size > 1000
     assert "scatter-settling-plant_fin_time_constant_s.png" in text

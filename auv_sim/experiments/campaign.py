@@ -190,9 +190,11 @@ def input_digests(c: Campaign) -> dict[str, str]:
     out = {"spec": c.spec_digest, "version": VERSION, "draws": str(DRAWS_VERSION)}
     sets: set[str] = set()
     weights: set[str] = set()
+    held = any(k.startswith(_SPEED_KEYS) for k in [*c.vary, *c.grid])
     for base in c.bases:
         sc = _base(base)
-        out[f"base scenario {base}"] = _digest(sc.raw)
+        out[f"base scenario {base}"] = _digest(_raw_for_digest(sc.raw))
+        held = held or bool(sc.plant.scale)
         sets.update(x for x in (sc.plant.coefficients, sc.plant.design) if x != "auto")
         if sc.controller.settings.get("weights") is not None:
             weights.add(str(sc.controller.settings["weights"]))
@@ -206,6 +208,8 @@ def input_digests(c: Campaign) -> dict[str, str]:
             sets.update(v for v in values if isinstance(v, str) and v != "auto")
         elif key == "controller.settings.weights":
             weights.update(v for v in values if isinstance(v, str))
+    if held:  # a scaled plant now holds its speed: rows differ from those of constant thrust
+        out["thrust"] = "speed held"
     for name in sorted(sets):
         cs = resolve(name)
         out[f"coefficient set {name}"] = _digest([cs.name, cs.kind, {k: e.value for k, e in cs.entries.items()}])
@@ -215,6 +219,19 @@ def input_digests(c: Campaign) -> dict[str, str]:
         except OSError:
             out[f"weights {Path(w).name}"] = "missing"
     return out
+
+
+# [plant] keys added with the speed-held plant, and the [vary]/[grid] keys through which a campaign's rows
+# depend on them: where none is used, a base scenario digests as it did before them (its rows are the same)
+_SPEED_DEFAULTS = {"thrust": "trim", "speed_mps": None}
+_SPEED_KEYS = ("plant.scale.", "plant.thrust", "plant.speed_mps")
+
+
+def _raw_for_digest(raw) -> dict:
+    """A base scenario's parsed table without the speed-held keys that are at their defaults."""
+    plant = {k: v for k, v in raw.get("plant", {}).items()
+             if not (k in _SPEED_DEFAULTS and v == _SPEED_DEFAULTS[k] and type(v) is type(_SPEED_DEFAULTS[k]))}
+    return {**raw, "plant": plant}
 
 
 def _nested(key: str, value) -> dict:

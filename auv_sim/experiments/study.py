@@ -25,7 +25,9 @@ from .scenario import Replace, available_scenarios, load
 CASES = {
     "nominal": {},
     "sine": {"disturbance": {"sine_amplitude_deg": 3.5, "sine_frequency_rad_s": 0.4, "sine_where": "fin"}},
-    "plus30": {"plant": {"scale": {"hydrodynamic": 1.3}}},
+    # at constant thrust, as the table in docs/results.md was measured: the nonlinear +30 % plant runs at
+    # 1.354 m/s, not 1.544 (docs/robustness.md, "Speed held"); the linear model's speed is fixed anyway
+    "plus30": {"plant": {"scale": {"hydrodynamic": 1.3}, "thrust": "constant"}},
 }
 PLANTS = {
     "linear": {"kind": "linear", "coefficients": "prestero-table-9.3", "design": "auto", "overrides": Replace(),
