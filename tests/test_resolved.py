@@ -63,11 +63,15 @@ def test_load_change_run_resolves_each_part_once():
 
 def test_a_plant_change_redoes_only_what_depends_on_the_plant():
     """Scaling the hydrodynamics changes the plant's set, so its heading hold and trim, not the design
-    (made on the set without the scale), nor the controller designed on it."""
+    (made on the set without the scale), nor the controller designed on it. The first scaled plant also
+    finds the speed to hold (the level trim of the set before the scale), once per base."""
     base = load("pid-step").with_changes(scenario={"duration_s": 11.0})
     run_scenario(base, with_margins=False)
     with counted() as n:
         run_scenario(base.with_changes(plant={"scale": {"hydrodynamic": 1.3}}), with_margins=False)
+    assert n == {"heading designs": 1, "trims": 2}, n
+    with counted() as n:
+        run_scenario(base.with_changes(plant={"scale": {"hydrodynamic": 0.8}}), with_margins=False)
     assert n == {"heading designs": 1, "trims": 1}, n
     with counted() as n:  # another controller on the same plant: the design is done, the controller is new
         run_scenario(base.with_changes(controller={"settings": {"omega_depth": 0.3}}), with_margins=False)
@@ -90,13 +94,14 @@ def test_load_campaign_resolves_each_base_once():
     """paper-robustness: 4 base scenarios (its grid), each checked alone and at both ends of its
     +-30 % hydrodynamic draw. Each base: one named set and one design linearisation (the draw scales
     the plant only), three heading holds (the nominal plant and the two ends) and one controller
-    design (the draw cannot change it). Before the typed scenario (0.4.0): 36 set resolutions, 20
-    linearisations, 16 heading designs, 6 reference builds."""
+    design (the draw cannot change it), and one level trim for the speed its scaled plants hold.
+    Before the typed scenario (0.4.0): 36 set resolutions, 20 linearisations, 16 heading designs, 6
+    reference builds."""
     C._base_cached.cache_clear()  # the bases as a fresh process sees them
     with counted() as n:
         c = C.load_campaign("paper-robustness")
     assert len(c.bases) == 4
-    assert n == {"sets": 4, "linearisations": 4, "heading designs": 12, "reference builds": 4}, n
+    assert n == {"sets": 4, "linearisations": 4, "heading designs": 12, "reference builds": 4, "trims": 4}, n
 
 
 def test_campaign_episodes_reuse_their_base_design(tmp_path):

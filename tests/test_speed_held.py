@@ -11,7 +11,8 @@ import pytest
 from auv_sim.experiments import campaign as C
 from auv_sim.experiments.experiment import run_scenarios
 from auv_sim.experiments.scenario import ScenarioError, load
-from auv_sim.vehicle.coefficients import CoefficientError, load as load_set
+from auv_sim.vehicle.coefficients import CoefficientError
+from auv_sim.vehicle.coefficients import load as load_set
 from auv_sim.vehicle.trim import level_trim, thrust_for_speed
 
 NEUTRAL = load_set("prestero-appb").replaced(B=299.0)  # the shipped *-step scenarios' plant

@@ -58,9 +58,14 @@ class Resolved:
                               lambda b=base: b.get().replaced(**p.overrides))
         self._plant_set = self._part(("scaled", base.key, strict_key(p.scale)),
                                      lambda b=base: resolve(b.get(), p.scale)) if p.scale else base
-        if p.kind == "nonlinear" and p.thrust == "trim" and (p.scale or p.speed_mps is not None):
-            self._plant_set = self._part(("speed held", self._plant_set.key, base.key, strict_key(p.speed_mps)),
-                                         lambda s=self._plant_set, b=base: _speed_held(s.get(), b.get(), p.speed_mps))
+        if p.kind == "nonlinear" and p.thrust == "trim":
+            # the speed to hold: given, or the level-trim speed of the set before the scale (a part of every
+            # such scenario, computed where first asked, so a campaign's episodes share their base's)
+            speed = self._part(("nominal speed", base.key), lambda b=base: _level_speed(b.get()))
+            if p.scale or p.speed_mps is not None:
+                self._plant_set = self._part(
+                    ("speed held", self._plant_set.key, base.key, strict_key(p.speed_mps)),
+                    lambda s=self._plant_set, b=base, v=speed: _speed_held(s.get(), b.get(), p.speed_mps, v))
         self._design_set = base if p.design == "auto" else named[p.design]
         self._design_model = self._model(self._design_set)
         self._plant_model = self._model(self._plant_set)  # the linear plant's (the same part where the sets are)
@@ -175,15 +180,20 @@ class Resolved:
         return plant
 
 
-def _speed_held(cs, base, speed_mps: float | None):
-    """``cs`` with the thrust that flies it level at ``speed_mps`` (None: the level-trim speed of ``base``,
-    the set before ``scale``, at its own X_prop), so a scaled plant keeps the nominal speed."""
-    from ..vehicle.trim import level_trim, thrust_for_speed
+def _level_speed(cs) -> float:
+    from ..vehicle.trim import level_trim
+
+    return level_trim(cs).u_mps
+
+
+def _speed_held(cs, base, speed_mps: float | None, nominal: _Part):
+    """``cs`` with the thrust that flies it level at ``speed_mps`` (None: ``nominal``, the level-trim speed
+    of ``base``, the set before ``scale``, at its own X_prop), so a scaled plant keeps the nominal speed."""
+    from ..vehicle.trim import thrust_for_speed
 
     if speed_mps is None and cs.values() == base.values():
         return cs  # a scale of 1 changes nothing: the thrust stays X_prop to the bit
-    u = level_trim(base).u_mps if speed_mps is None else speed_mps
-    return cs.replaced(X_prop=thrust_for_speed(cs, u))
+    return cs.replaced(X_prop=thrust_for_speed(cs, nominal.get() if speed_mps is None else speed_mps))
 
 
 def design_controller(sc: "Scenario", model: linear.LinearModel, where: str):

@@ -70,7 +70,7 @@ def _residuals(cs: CoefficientSet, u: float, th: float, d: float, x_prop: float)
 def _solve_thrust(cs: CoefficientSet, u: float) -> float:
     from scipy.optimize import fsolve
 
-    sol, info, ok, msg = fsolve(lambda v: _residuals(cs, u, v[1], v[2], v[0]),
+    sol, _, ok, msg = fsolve(lambda v: _residuals(cs, u, v[1], v[2], v[0]),
                                 [-cs["X_uu"] * u * u, 0.0, 0.0], full_output=True)
     if ok != 1:
         raise CoefficientError(f"{cs.where}: no thrust gives level flight at {u:g} m/s (X = Z = M = 0 has no "
