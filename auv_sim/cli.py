@@ -184,6 +184,8 @@ def _cmd_run(args) -> int:
           f"({exp.result.meta['coefficients']}), designed on {exp.result.meta['design']}; "
           f"{exp.result['t'][-1]:g} of {sc.duration_s:g} s simulated in {exp.seconds:.1f} s")
     print(format_metrics_table([(sc.name, exp.metrics, exp.error)]))
+    for note in exp.notes:
+        print(f"note: {note}")
     print("wrote " + (", ".join(str(p) for p in written) or "nothing")
           + (f"  (replay: rerun {files.final('.rrd')})" if files.final(".rrd") in written else ""))
     for p in written:
@@ -199,7 +201,10 @@ def _cmd_run(args) -> int:
     if exp.status != "ok":
         print(f"auv-sim: run failed: {exp.error}", file=sys.stderr)
         return EXIT_RUN_FAILED
-    return 0
+    missed = [v for v in exp.requirements if not v.passed]
+    for v in missed:
+        print(f"auv-sim: requirement missed: {v.describe()}", file=sys.stderr)
+    return EXIT_RUN_FAILED if missed else 0
 
 
 def _cmd_openloop(args) -> int:

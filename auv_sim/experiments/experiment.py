@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..common.errors import InputError
@@ -23,7 +23,9 @@ MAX_BATCH_ROWS = 2_000_000
 @dataclass
 class Experiment:
     """A finished (or stopped) run. ``status``: "ok", "diverged", "left-envelope" or "interrupted";
-    ``metrics`` is None unless the run completed."""
+    ``metrics`` is None unless the run completed; "controller-failed": a plug-in's step raised or
+    returned what is not a finite number. ``requirements``: the verdicts (experiments/requirements.py);
+    ``notes``: what the controller reports beyond its metrics (steps clipped to the fin limit)."""
 
     scenario: Scenario
     result: RunResult
@@ -32,6 +34,8 @@ class Experiment:
     seconds: float
     error: str = ""
     status: str = "ok"
+    requirements: list = field(default_factory=list)
+    notes: list = field(default_factory=list)
 
 
 def design_model(sc: Scenario) -> linear.LinearModel:
@@ -77,7 +81,7 @@ def build_controller(sc: Scenario, model: linear.LinearModel):
     if from_plant:
         settings["fin_limit_deg"] = sc.plant["fin_limit_deg"]
     try:
-        ctrl = make_controller(sc.controller["name"], model, settings)
+        ctrl = make_controller(sc.controller["name"], model, settings, sc.path.parent if sc.path else None)
         reference = reference_settings(ctrl.name, settings.get("reference")).build(model, ctrl.fin_limit_rad,
                                                                                    ctrl.name)
         common = None
@@ -173,7 +177,9 @@ def _batch_key(sc: Scenario):
 
     if not native.available()[0]:
         return None
-    return (sc.controller["name"], sc.controller["prefilter"], repr(sorted(sc.controller["settings"].items())),
+    from auv_sim.controllers.plugins import absolute
+
+    return (absolute(sc.controller["name"], sc.path.parent if sc.path else None), sc.controller["prefilter"], repr(sorted(sc.controller["settings"].items())),
             sc.plant["fin_limit_deg"],
             sc.physics_timestep_s, int(round(sc.duration_s / sc.physics_timestep_s)))
 
@@ -238,6 +244,12 @@ def _finish(sc: Scenario, model, ctrl, plant, outcome, seconds: float, record_pa
 
         history = margin_history(ctrl, model, res.telemetry, res["t"], sc.plant["fin_time_constant_s"])
         res.telemetry.update(history)
+    from auv_sim.controllers.plugins import failure_of, note_of
+
+    failure = failure_of(ctrl)  # a plug-in's own failure: its message, not the loop's
+    if failure is not None and status != "interrupted":
+        status, error = "controller-failed", failure
+        res.meta.update(status=status, error=error)
     rec = None
     if record_path is not None:
         from .recording import write_recording
@@ -250,7 +262,10 @@ def _finish(sc: Scenario, model, ctrl, plant, outcome, seconds: float, record_pa
                             step_m=sc.command.final_m, fin_cmd=res["fin_cmd"], roll=res["phi"], yaw=res["psi"],
                             drift=drift_history(res.telemetry), margins=worst(history) if history else
                             (math.nan,) * 3)
-    exp = Experiment(sc, res, m, rec, seconds, error, status)
+    from .requirements import evaluate_run
+
+    exp = Experiment(sc, res, m, rec, seconds, error, status, notes=[n for n in [note_of(ctrl)] if n])
+    exp.requirements = evaluate_run(sc.raw.get("requirements", {}), exp)
     if interrupted is not None:
         interrupted.experiment = exp
         raise interrupted

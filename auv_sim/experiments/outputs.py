@@ -111,8 +111,8 @@ def source_commit() -> str | None:
 
 def run_record(exp, changes: dict | None = None) -> dict:
     """The run JSON: status, provenance (version, commit, scenario, seed, command-line changes), the
-    start depth (the datum of the run's depth changes) and the metrics (null where the run did not
-    finish; no Infinity). Computed figures are rounded as docs/metrics.md says; inputs are as given."""
+    start depth (the datum of the run's depth changes), the metrics (null where the run did not
+    finish; no Infinity) and the requirements' verdicts (name, bound, measured, passed). Computed figures are rounded as docs/metrics.md says; inputs are as given."""
     sc, res = exp.scenario, exp.result
     t = res["t"]
     return {
@@ -124,6 +124,8 @@ def run_record(exp, changes: dict | None = None) -> dict:
         "coefficients": res.meta.get("coefficients"), "design": res.meta.get("design"),
         "auv_sim_version": __version__, "commit": source_commit(), "wall_s": round(exp.seconds, 3),
         "metrics": exp.metrics.as_json() if exp.metrics is not None else None,
+        "requirements": [v.as_json() for v in getattr(exp, "requirements", [])],
+        "notes": list(getattr(exp, "notes", [])),
     }
 
 

@@ -36,6 +36,8 @@ SCHEMA: dict[str, dict[str, Any]] = {
     # The run fails (exit status 1) when the vehicle leaves this envelope: further from the depth
     # command than max_depth_error_m, or pitched beyond max_pitch_deg.
     "envelope": {"max_depth_error_m": 10.0, "max_pitch_deg": 60.0},
+    # METRIC = { max = X } and/or { min = X }: any metric name (experiments/requirements.py checks them)
+    "requirements": {},
 }
 # The longest run accepted, in physics steps: a run's time histories take about 200 bytes a step,
 # so this bounds one run's memory to about 200 MB (2.8 h at the default 10 ms).
@@ -158,7 +160,7 @@ def parse(doc: Mapping[str, Any], path: Path | None = None) -> Scenario:
         given = doc.get(table, {})
         if not isinstance(given, Mapping):
             raise ScenarioError(f"{where}: [{table}] must be a table, got {given!r}")
-        bad = sorted(set(given) - set(defaults))
+        bad = sorted(set(given) - set(defaults)) if table != "requirements" else []
         if bad:
             raise ScenarioError(f"{where}: [{table}] unknown key(s) {', '.join(bad)}; known: {', '.join(defaults)}")
         t[table] = {**copy.deepcopy(defaults), **copy.deepcopy(dict(given))}
@@ -241,11 +243,14 @@ def parse(doc: Mapping[str, Any], path: Path | None = None) -> Scenario:
             c.fail("disturbance", key, f"(1 sigma) must not exceed the envelope's [envelope] {limit_key} = "
                    f"{env[limit_key]:g}", dist[key])
 
+    from .requirements import check_scenario
+
+    check_scenario(where, t["requirements"], ScenarioError)
     command = DepthCommand(cmd["kind"], size, t_step, rate, steps)
     dist_kw = {k: dist[k] for k in dist if k != "current_ned_mps"}
     disturbances = Disturbances(**dist_kw, current_ned_mps=current, seed=sc["seed"])
     return Scenario(sc["name"], sc["description"], duration, dt, sc["seed"], pl, dict(ctrl), command,
-                    disturbances, dict(env), path, {k: dict(v) for k, v in t.items()})
+                    disturbances, dict(env), path, {k: dict(v) for k, v in t.items() if v or k != "requirements"})
 
 
 def _check_command_depths(c: _Checker, kind: str, size_m: float, steps, start_depth_m: float,
