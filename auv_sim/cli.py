@@ -1,6 +1,7 @@
 """The ``auv-sim`` command line: run scenarios and the paper's study, open-loop runs, listings.
 
-Exit status: 0 done; 1 the run diverged or left its envelope; 2 bad input (one line on stderr
+Exit status: 0 done; 1 the run failed (diverged, left its envelope, its controller failed) or missed
+a requirement; 2 bad input (one line on stderr
 naming the file, key or option and the value); 74 an output could not be written (a full disk, a
 read-only folder: one line naming the file; the other files are kept); 129 / 130 / 143 interrupted by
 SIGHUP / SIGINT / SIGTERM (the run stops between two steps and what it computed is written); 141
@@ -42,6 +43,7 @@ EPILOG = """examples:
   auv-sim run scenarios/my.toml --no-record
   auv-sim study paper                   the paper's study: 35 runs on 3 plants (about 10 s, resumable)
   auv-sim list                          scenarios, campaigns, coefficient sets, controllers
+  auv-sim check scenarios/ --junit runs/junit.xml   run every scenario, check its [requirements]
   auv-sim design --rise 1.68            the paper's specification: infeasible, and what is feasible
   auv-sim openloop --trim --schedule 0:0 2:-4 4:0 --duration 10 --out runs/openloop.csv
 
@@ -143,7 +145,7 @@ def _cmd_run(args) -> int:
     from .experiments.experiment import EXIT_RUN_FAILED, format_metrics_table, run_scenario
     from .experiments.outputs import OutputSet, run_record, write_csv, write_json
     from .experiments.recording import write_recording
-    from .experiments.scenario import ScenarioError, load, merged
+    from .experiments.scenario import Replace, ScenarioError, load, merged
 
     sc = load(args.scenario)
     changes = parse_set(args.set or [])
@@ -156,6 +158,9 @@ def _cmd_run(args) -> int:
             sc = sc.with_changes(**changes)
         except ScenarioError as e:
             raise InputError(f"{e} (after --set/--seed/--duration)") from None
+    unchecked = args.duration is not None and bool(sc.raw.get("requirements"))
+    if unchecked:  # bounds set on the run as written say nothing of a run of another length
+        sc = sc.with_changes(requirements=Replace())
     out = output_folder(args.out, "--out")
     files = OutputSet(out, sc.name)
     logs.detail(f"auv-sim: scenario {sc.name} ({sc.path or 'built in'}); files into {out}/")
@@ -186,6 +191,8 @@ def _cmd_run(args) -> int:
     print(format_metrics_table([(sc.name, exp.metrics, exp.error)]))
     for note in exp.notes:
         print(f"note: {note}")
+    if unchecked:
+        print(f"note: --duration changed the run's length: {sc.name}'s [requirements] were not checked")
     print("wrote " + (", ".join(str(p) for p in written) or "nothing")
           + (f"  (replay: rerun {files.final('.rrd')})" if files.final(".rrd") in written else ""))
     for p in written:
@@ -264,7 +271,12 @@ def _cmd_list(args) -> int:
     print("campaigns:        " + ", ".join(sorted(p.stem for p in CAMPAIGN_DIR.glob("*.toml"))))
     print("coefficient sets: " + ", ".join(
         f"{n} ({coefficients.load(n).kind})" for n in coefficients.available()))
+    from auv_sim.controllers.plugins import catalogue
+
     print("controllers:      " + ", ".join(available_controllers()))
+    for name, origin in catalogue():
+        print(f"  {name}: {origin}")
+    print("  (or any 'package.module:Class' or 'path/to/file.py:Class', relative to the scenario file)")
     print("scaling groups:   nonlinear: " + ", ".join(coefficients.GROUPS["nonlinear"])
           + "; linear: " + ", ".join(coefficients.GROUPS["linear"]))
     return 0
@@ -354,7 +366,13 @@ def _cmd_campaign(args) -> int:
             return e.exit_status if isinstance(e, Interrupted) else 1
         print(f"campaign {campaign.name}: {campaign.episodes} episodes x {len(campaign.grid_points())} grid points; "
               f"results in {path}")
-        return 0
+        from .experiments.requirements import evaluate_campaign
+
+        missed = [f"{label}: {v.describe()}" for label, vs in evaluate_campaign(campaign, Store(out).table())
+                  for v in vs if not v.passed]
+        for line in missed:
+            print(f"auv-sim: requirement missed: {line}", file=sys.stderr)
+        return 1 if missed else 0
     folder = Path(args.target)
     if args.action == "report":
         from .experiments.campaign_report import write_report
@@ -366,6 +384,12 @@ def _cmd_campaign(args) -> int:
     from .experiments.campaign_replay import replay
 
     return replay(folder, args.episode, args.grid)
+
+
+def _cmd_check(args) -> int:
+    from .experiments.check import run_check
+
+    return run_check(args.paths, args.out, args.junit, args.summary, args.workers)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -421,6 +445,16 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--address", default=None, help="run, Ray: the cluster address (default: start a local Ray)")
     c.add_argument("--grid", type=_count, default=0, help="replay: the grid point (default 0)")
     c.set_defaults(func=_cmd_campaign)
+
+    k = sub.add_parser("check", help="run scenario and campaign files (or folders) and check their requirements")
+    k.add_argument("paths", nargs="+", metavar="PATH", help="scenario or campaign .toml files, or folders of them")
+    k.add_argument("--junit", type=out_path, default=None, help="write JUnit XML here (one test case per requirement)")
+    k.add_argument("--summary", type=out_path, default=None,
+                   help="write a Markdown table here (e.g. $GITHUB_STEP_SUMMARY)")
+    k.add_argument("--out", type=out_path, default=Path("runs/check"),
+                   help="campaign folders go here (default runs/check/; a rerun resumes them)")
+    k.add_argument("--workers", type=_workers, default=None, help="campaigns: worker processes")
+    k.set_defaults(func=_cmd_check)
 
     ls = sub.add_parser("list", help="list scenarios, campaigns, coefficient sets and controllers")
     ls.set_defaults(func=_cmd_list)

@@ -19,6 +19,10 @@ Spec (TOML, validated like scenarios)::
     [grid]                       # optional: every episode runs once per combination, on the same draws
     scenario = ["pid-step", "lqr-step"]
 
+    [requirements]               # optional: bounds every grid point must meet (experiments/requirements.py)
+    failure_rate = { max = 0.0 }
+    "settling_time_s.p95" = { max = 15.0 }
+
 Episode i's draws come from ``SeedSequence(seed, spawn_key=(i,))`` alone, so a row does not depend on
 the number of workers or on which batch ran it; the scenario's own seed (sensor noise) comes from
 the same sequence. A ``normal`` with ``bounds`` is sampled exactly as the truncated normal (inverse
@@ -57,7 +61,7 @@ DRAWS_VERSION = 2               # bump when the same spec draws other values (in
 UNBOUNDED_SD = 10.0             # an unbounded normal is validated at mean +- this many sd
 MIN_BOUNDS_MASS = 1e-3          # a normal's bounds must hold at least this share of its mass
 DISTRIBUTIONS = ("uniform", "normal", "choice")
-STATUSES = ("ok", "not-settled", "diverged", "left-envelope", "interrupted")
+STATUSES = ("ok", "not-settled", "diverged", "left-envelope", "interrupted", "controller-failed")
 
 
 class CampaignError(InputError):
@@ -75,6 +79,7 @@ class Campaign:
     grid: dict[str, list]
     path: Path | None = None
     text: str = field(default="", repr=False)
+    requirements: dict = field(default_factory=dict)  # aggregate -> bound; rows do not depend on it
 
     @property
     def spec_digest(self) -> str:
@@ -192,7 +197,7 @@ def input_digests(c: Campaign) -> dict[str, str]:
     weights: set[str] = set()
     for base in c.bases:
         sc = load(base)
-        out[f"base scenario {base}"] = _digest(sc.raw)
+        out[f"base scenario {base}"] = _digest({k: v for k, v in sc.raw.items() if k != "requirements"})
         sets.update(x for x in (sc.plant["coefficients"], sc.plant["design"]) if x != "auto")
         if sc.controller["settings"].get("weights") is not None:
             weights.add(str(sc.controller["settings"]["weights"]))
@@ -231,9 +236,13 @@ def load_campaign(name_or_path: "str | Path") -> Campaign:
 
 def parse(doc: dict, path: Path | None = None, text: str = "") -> Campaign:
     where = str(path) if path else "<campaign>"
-    unknown = sorted(set(doc) - {"campaign", "vary", "grid"})
+    unknown = sorted(set(doc) - {"campaign", "vary", "grid", "requirements"})
     if unknown:
-        raise CampaignError(f"{where}: unknown table(s) {', '.join(unknown)}; known: campaign, vary, grid")
+        raise CampaignError(f"{where}: unknown table(s) {', '.join(unknown)}; known: campaign, vary, grid, "
+                            "requirements")
+    from .requirements import check_campaign
+
+    requirements = check_campaign(where, doc.get("requirements", {}), CampaignError)
     head = doc.get("campaign")
     if not isinstance(head, dict):
         raise CampaignError(f"{where}: [campaign] missing or not a table")
@@ -286,7 +295,7 @@ def parse(doc: dict, path: Path | None = None, text: str = "") -> Campaign:
             raise CampaignError(f"{where}: [grid] {key} lists {dup!r} more than once")
         _check_one_kind(f"{where}: [grid] {key}", values)
     c = Campaign(name, scenario, episodes, seed, float(duration) if duration is not None else None,
-                 copy.deepcopy(vary), copy.deepcopy(grid), path, text)
+                 copy.deepcopy(vary), copy.deepcopy(grid), path, text, requirements)
     _check_space(c, where)
     return c
 

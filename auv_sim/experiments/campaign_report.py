@@ -14,7 +14,7 @@ from ..common.atomic import atomic_path, write_text
 from .campaign import CampaignError
 from .campaign_store import Store, warn
 
-FAILED = ("diverged", "left-envelope", "broached")
+FAILED = ("diverged", "left-envelope", "broached", "controller-failed")
 FIGURES = (("settling_time_s", "settle (s)"), ("overshoot_pct", "overshoot (%)"),
            ("rms_cmd_error_m", "RMS vs command (m)"), ("peak_fin_deg", "peak fin (deg)"),
            ("fin_reversals_per_s", "fin reversals (1/s)"))

@@ -160,3 +160,18 @@ def evaluate_point(bounds: dict[str, dict], rows: dict[str, np.ndarray], expecte
         v = figures.get(name, math.nan)
         out.append(Verdict(name, bound, v, _within(v, bound)))
     return out
+
+
+def evaluate_campaign(campaign, table) -> list[tuple[str, list[Verdict]]]:
+    """(grid point label, verdicts) of every grid point of ``campaign`` from its stored rows
+    (a pyarrow table, or None where nothing is stored)."""
+    cols = {}
+    if table is not None:
+        cols = {name: np.array(table.column(name).to_pylist(), dtype=object) for name in table.column_names}
+    out = []
+    for g, point in enumerate(campaign.grid_points()):
+        mask = (cols["grid"] == g) if cols else np.zeros(0, dtype=bool)
+        rows = {k: v[mask] for k, v in cols.items()} if cols else {"status": np.array([], dtype=object)}
+        label = f"grid {g}" + (" (" + ", ".join(f"{k} = {v}" for k, v in point.items()) + ")" if point else "")
+        out.append((label, evaluate_point(campaign.requirements, rows, campaign.episodes)))
+    return out

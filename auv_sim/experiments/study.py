@@ -8,6 +8,7 @@ import hashlib
 import io
 import json
 import math
+import re
 import time
 from pathlib import Path
 
@@ -44,11 +45,25 @@ def study_runs(controllers, plants):
             if plant == "nonlinear-buoyant" and case != "nominal":
                 continue
             for ctrl in controllers:
-                sc = load(f"{ctrl}-step")  # the controller's settings are those of its step scenario
+                sc, label = _step_scenario(ctrl)  # the controller's settings are those of its step scenario
                 plant_changes = {**PLANTS[plant], **changes.get("plant", {})}
-                sc = sc.with_changes(scenario={"name": f"{plant}-{case}-{ctrl}"}, plant=plant_changes,
+                sc = sc.with_changes(scenario={"name": f"{plant}-{case}-{label}"}, plant=plant_changes,
                                      disturbance=changes.get("disturbance", {}))
-                yield plant, case, ctrl, sc
+                yield plant, case, label, sc
+
+
+PLUGIN_BASE = "lqr-step"  # a plug-in runs on this scenario's plant and command, with its default settings
+
+
+def _step_scenario(ctrl: str):
+    """(scenario, label) of controller ``ctrl``: its step scenario, or for a plug-in (an entry point,
+    ``module:Class``, ``file.py:Class`` from the working folder) :data:`PLUGIN_BASE` with it swapped in."""
+    if f"{ctrl}-step" in available_scenarios():
+        return load(f"{ctrl}-step"), ctrl
+    from auv_sim.controllers.plugins import absolute
+
+    label = re.sub(r"[^A-Za-z0-9._+-]", "_", ctrl.rpartition(":")[2])
+    return load(PLUGIN_BASE).with_changes(controller=Replace({"name": absolute(ctrl, Path.cwd())})), label
 
 
 def check_options(controllers, plants) -> None:
@@ -57,16 +72,24 @@ def check_options(controllers, plants) -> None:
     for option, given, known in (("--controllers", controllers, known_ctrl), ("--plants", plants, list(PLANTS))):
         if not given:
             raise InputError(f"study: {option} is empty; known: {', '.join(known)}")
-        bad = [g for g in given if g not in known]
+        bad = [g for g in given if g not in known and not (option == "--controllers" and _plugin(g))]
         if bad:
             what = "controller" if option == "--controllers" else "plant"
             raise InputError(f"study: {option}: unknown {what}(s) {', '.join(map(repr, bad))}; "
                              f"known: {', '.join(known)}")
 
 
+def _plugin(name: str) -> bool:
+    """Whether ``name`` can only be a plug-in: a registered entry point, or ``module:Class``."""
+    from auv_sim.controllers.plugins import catalogue
+
+    return ":" in name or name in {n for n, _ in catalogue()}
+
+
 def run_key(sc) -> str:
     """What a stored run depends on: the scenario as parsed and the package version."""
-    blob = json.dumps({"scenario": sc.raw, "version": __version__}, sort_keys=True, default=str)
+    raw = {k: v for k, v in sc.raw.items() if k != "requirements"}  # a run does not depend on them
+    blob = json.dumps({"scenario": raw, "version": __version__}, sort_keys=True, default=str)
     return hashlib.sha256(blob.encode()).hexdigest()[:16]
 
 

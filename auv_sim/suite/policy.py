@@ -16,7 +16,15 @@ def controller_policy(env, name: str, settings: Mapping[str, Any] | None = None)
     model, at the environment's control step. ``settings`` are a scenario's [controller] settings;
     by default those of the shipped scenario ``<name>-step`` (so "mrac" is the controller that
     ``auv-sim run mrac-step`` runs), or the controller's defaults where there is none. It resets
-    the controller on every FIRST step; the controller's rate must be the environment's."""
+    the controller on every FIRST step; the controller's rate must be the environment's. ``name`` may
+    be a plug-in (controllers/plugins.py; a file path relative to the working folder)."""
+    from pathlib import Path
+
+    from auv_sim.controllers.plugins import absolute, is_plugin
+
+    name = absolute(name, Path.cwd())  # a plug-in file named from here, not from the task's scenario
+    if settings is None and is_plugin(name):
+        settings = {}  # a plug-in's defaults
     if settings is None:
         try:
             settings = load(f"{name}-step").controller["settings"]
