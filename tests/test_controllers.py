@@ -131,7 +131,11 @@ def test_every_controller_respects_its_fin_limit(name):
 
 
 def test_registry_lists_all_four():
-    assert available_controllers() == ["lqr", "mrac", "nn-mrac", "pid"]
+    """The four shipped ones, and beside them any installed entry point (.ci/run installs the example's)."""
+    from auv_sim.controllers.plugins import catalogue
+
+    assert [n for n, origin in catalogue() if origin.startswith("shipped")] == ["lqr", "mrac", "nn-mrac", "pid"]
+    assert set(available_controllers()) >= {"lqr", "mrac", "nn-mrac", "pid"}
 
 
 @pytest.mark.parametrize("name, settings, match", [
