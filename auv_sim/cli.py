@@ -33,9 +33,10 @@ MORE_HELP = """
 Logs: progress bars are drawn only when stderr is a terminal; -q/--quiet (before or after COMMAND)
 draws none and prints no informational lines, -v/--verbose adds details (and the Rerun SDK's own log).
 TQDM_DISABLE=1 in the environment also turns the bars off. Errors and warnings are always printed.
-Exit status: 0 ok; 1 the run failed (diverged, left its envelope); 2 bad input; 74 an output could not
-be written (full disk, read-only: the file is named, the others are kept); 129/130/143 interrupted by
-SIGHUP/SIGINT/SIGTERM (the partial run is written); 141 stdout closed by its reader (| head)."""
+Exit status: 0 ok; 1 the run failed (diverged, left its envelope, its controller failed) or missed a
+requirement; 2 bad input; 74 an output could not be written (full disk, read-only: the file is named,
+the others are kept); 129/130/143 interrupted by SIGHUP/SIGINT/SIGTERM (the partial run is written);
+141 stdout closed by its reader (| head)."""
 
 EPILOG = """examples:
   auv-sim run mrac-step                 closed-loop MRAC, 2 m step, nonlinear plant (recording on)
