@@ -209,8 +209,7 @@ class Plugin(Controller):
         self.cls, self.name, self.model = cls, label, model
         self.label = f"plug-in {label!r}"
         raw = dict(settings or {})
-        lim = raw.pop("fin_limit_deg", None)
-        raw.pop("reference", None)
+        lim, _ = (raw.pop(k, None) for k in ENGINE_SETTINGS)  # the reference is the metrics', built elsewhere
         if lim is not None and (isinstance(lim, bool) or not isinstance(lim, (int, float))
                                 or not math.isfinite(lim) or lim <= 0):
             raise PluginError(f"{self.label}: setting 'fin_limit_deg' must be positive and finite, got {lim!r}")
