@@ -22,9 +22,9 @@ MAX_BATCH_ROWS = 2_000_000
 
 @dataclass
 class Experiment:
-    """A finished (or stopped) run. ``status``: "ok", "diverged", "left-envelope" or "interrupted";
-    ``metrics`` is None unless the run completed; "controller-failed": a plug-in's step raised or
-    returned what is not a finite number. ``requirements``: the verdicts (experiments/requirements.py);
+    """A finished (or stopped) run. ``status``: "ok", "diverged", "left-envelope", "controller-failed"
+    (a plug-in's step raised or returned what is not a finite number) or "interrupted"; ``metrics`` is
+    None unless the run completed. ``requirements``: the verdicts (experiments/requirements.py);
     ``notes``: what the controller reports beyond its metrics (steps clipped to the fin limit)."""
 
     scenario: Scenario
@@ -179,7 +179,8 @@ def _batch_key(sc: Scenario):
         return None
     from auv_sim.controllers.plugins import absolute
 
-    return (absolute(sc.controller["name"], sc.path.parent if sc.path else None), sc.controller["prefilter"], repr(sorted(sc.controller["settings"].items())),
+    name = absolute(sc.controller["name"], sc.path.parent if sc.path else None)  # one file, one class
+    return (name, sc.controller["prefilter"], repr(sorted(sc.controller["settings"].items())),
             sc.plant["fin_limit_deg"],
             sc.physics_timestep_s, int(round(sc.duration_s / sc.physics_timestep_s)))
 
