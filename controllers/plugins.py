@@ -176,7 +176,8 @@ def _why(e: BaseException) -> str:
     """An exception as one line: type, message and the innermost frame (file and line)."""
     text = " ".join(str(e).split()) or "(no message)"
     frames = [f for f in traceback.extract_tb(e.__traceback__)  # the plug-in's frames, not the importer's
-              if not f.filename.startswith("<") and Path(f.filename).parent.name != "importlib"]
+              if not f.filename.startswith("<") and Path(f.filename).parent.name != "importlib"
+              and f.filename != __file__]
     where = f" ({Path(frames[-1].filename).name}, line {frames[-1].lineno})" if frames else ""
     if isinstance(e, SyntaxError) and e.filename:
         where = f" ({Path(e.filename).name}, line {e.lineno})"
