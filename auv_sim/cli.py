@@ -448,7 +448,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=_cmd_campaign)
 
     k = sub.add_parser("check", help="run scenario and campaign files (or folders) and check their requirements")
-    k.add_argument("paths", nargs="+", metavar="PATH", help="scenario or campaign .toml files, or folders of them")
+    k.add_argument("paths", nargs="+", metavar="PATH", help="scenario or campaign files (or shipped names), or folders of them")
     k.add_argument("--junit", type=out_path, default=None, help="write JUnit XML here (one test case per requirement)")
     k.add_argument("--summary", type=out_path, default=None,
                    help="write a Markdown table here (e.g. $GITHUB_STEP_SUMMARY)")

@@ -106,6 +106,11 @@ def test_bad_input_anywhere_is_exit_2_before_anything_runs(tmp_path, capsys, mak
     assert not junit.exists()
 
 
+def test_shipped_names_are_checked(capsys):
+    assert main(["check", "lqr-step"]) == 0
+    assert "check: 1 checked, 1 passed, 0 failed" in capsys.readouterr().out
+
+
 def test_a_file_that_is_neither_scenario_nor_campaign_is_refused_when_named(tmp_path, capsys):
     path = tmp_path / "pyproject.toml"
     path.write_text('[project]\nname = "x"\n')

@@ -52,11 +52,17 @@ def _kind(path: Path, explicit: bool) -> str | None:
 
 
 def collect(paths: list[str]) -> list[tuple[str, Path]]:
-    """(kind, file) of every scenario and campaign named, folders searched for *.toml (sorted);
-    a TOML file in a folder that is neither is skipped."""
+    """(kind, file) of every scenario and campaign named (a path, or a shipped one's name), folders
+    searched for *.toml (sorted); a TOML file in a folder that is neither is skipped."""
+    from .campaign import CAMPAIGN_DIR
+    from .scenario import SCENARIO_DIR
+
     out = []
     for text in paths:
         p = Path(text)
+        shipped = [d / f"{text}.toml" for d in (SCENARIO_DIR, CAMPAIGN_DIR) if "/" not in text]
+        if not p.exists() and any(f.is_file() for f in shipped):  # a shipped scenario or campaign by name
+            p = next(f for f in shipped if f.is_file())
         if p.is_dir():
             for f in sorted(p.rglob("*.toml")):
                 kind = _kind(f, False)
