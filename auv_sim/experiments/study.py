@@ -48,7 +48,8 @@ def study_runs(controllers, plants):
                 sc, label = _step_scenario(ctrl)  # the controller's settings are those of its step scenario
                 plant_changes = {**PLANTS[plant], **changes.get("plant", {})}
                 sc = sc.with_changes(scenario={"name": f"{plant}-{case}-{label}"}, plant=plant_changes,
-                                     disturbance=changes.get("disturbance", {}))
+                                     disturbance=changes.get("disturbance", {}),
+                                     requirements=Replace())  # the step scenario's bounds are its own run's
                 yield plant, case, label, sc
 
 
