@@ -158,6 +158,10 @@ def test_campaign_requirements_per_grid_point(tmp_path):
     assert all(v.passed for v in lqr)
     assert [v.name for v in pid if not v.passed] == ["overshoot_pct.p50", "settling_time_s.p95"]
     assert pid[3].measured == math.inf  # PID settles after 17.6 s: not within these 10 s after the step
+    from auv_sim.experiments.campaign_report import write_report
+
+    report = write_report(tmp_path / "store").read_text()
+    assert "| grid 1 (scenario = pid-step) | overshoot_pct.p50 <= 5 | 1" in report and "**FAIL**" in report
     rows = [r for r in Store(tmp_path / "store").table().to_pylist() if r["grid"] == 1]
     assert pid[2].measured == pytest.approx(np.percentile([r["overshoot_pct"] for r in rows], 50))
 

@@ -74,6 +74,15 @@ def _worst(cols: dict, label: np.ndarray, per_label: int = 3) -> list[int]:
     return out
 
 
+def _bound(bound: dict) -> str:
+    return bound["equals"] if "equals" in bound else " and ".join(
+        f"{'>=' if k == 'min' else '<='} {v:g}" for k, v in bound.items())
+
+
+def _measured(v) -> str:
+    return v if isinstance(v, str) else "not measured" if math.isnan(v) else f"{v:.4g}"
+
+
 def write_report(folder: Path) -> Path:
     """Write ``report.md`` and ``ecdf-settling.png`` in the campaign folder; return the report's path.
     Rows that do not fit the spec and damaged parts are skipped and named (stderr and the report)."""
@@ -111,6 +120,13 @@ def write_report(folder: Path) -> Path:
         for name in sorted(set(label)):
             for text, mask in bins:
                 lines.append(f"| {name} | {text} | " + " | ".join(_summary_rows(cols, mask & (label == name))) + " |")
+    if campaign.requirements:  # the spec's bounds on every grid point (experiments/requirements.py)
+        from .requirements import evaluate_campaign
+
+        lines += ["", "## Requirements", "", "| grid point | requirement | measured | result |", "|---|---|---:|---|"]
+        for point, verdicts in evaluate_campaign(campaign, table):
+            lines += [f"| {point} | {v.name} {_bound(v.bound)} | {_measured(v.measured)} | "
+                      f"{'pass' if v.passed else '**FAIL**'} |" for v in verdicts]
     lines += ["", "## Worst episodes (three per controller and grid point)", "",
               "| controller | episode | grid | status | settle (s) | replay |", "|---|---:|---:|---|---:|---|"]
     for k in _worst(cols, label):
