@@ -301,3 +301,38 @@ def test_make_controller_names_an_unknown_controller_and_its_forms():
     with pytest.raises(PluginError, match=r"unknown controller 'bang-bang'; known: lqr, mrac, nn-mrac, pid.*"
                                           r"'package.module:Class' or 'path/to/file.py:Class'"):
         make_controller("bang-bang", _model())
+
+
+def test_a_controller_subclass_is_a_plugin_too(tmp_path):
+    """Subclassing the engine's Controller is optional, and works: its own Settings and clip."""
+    write_plugin(tmp_path, textwrap.dedent('''
+        from dataclasses import dataclass
+        from auv_sim.controllers.base import Controller
+
+
+        class Hold(Controller):
+            name = "hold"
+
+            @dataclass
+            class Settings:
+                fin_deg: float = 1.0
+                rate_hz: float = 25.0
+
+            def __init__(self, model, settings=None):
+                super().__init__(model, settings)
+                self.reset()
+
+            def reset(self):
+                pass
+
+            def _step(self, t_s, x, depth_cmd_m):
+                return self.settings.fin_deg * 3.14159 / 180
+    '''), "hold.py")
+    sc = load(write_scenario(tmp_path, "hold.py:Hold", settings="settings = { fin_deg = 0.5 }", duration=6.0))
+    exp = run_scenario(sc)
+    assert exp.status == "ok" and exp.result["controller_cmd"][0] == pytest.approx(0.5 * 3.14159 / 180)
+    ctrl = make_controller(f"{tmp_path / 'hold.py'}:Hold", _model(), {"fin_deg": 0.5})
+    assert ctrl.rate_hz == 25.0
+    with pytest.raises(PluginError, match=r"plug-in '.*hold.py:Hold': rejected its settings: hold: unknown "
+                                          r"setting\(s\) gain"):
+        make_controller(f"{tmp_path / 'hold.py'}:Hold", _model(), {"gain": 1.0})
