@@ -1,8 +1,7 @@
 """The ``auv-sim`` command line: run scenarios and the paper's study, open-loop runs, listings.
 
 Exit status: 0 done; 1 the run failed (diverged, left its envelope, its controller failed) or missed
-a requirement; 2 bad input (one line on stderr
-naming the file, key or option and the value); 74 an output could not be written (a full disk, a
+a requirement; 2 bad input (one line on stderr naming the file, key or option and the value); 74 an output could not be written (a full disk, a
 read-only folder: one line naming the file; the other files are kept); 129 / 130 / 143 interrupted by
 SIGHUP / SIGINT / SIGTERM (the run stops between two steps and what it computed is written); 141
 stdout was closed by its reader (``| head``), quietly, after the files were written.
@@ -448,7 +447,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=_cmd_campaign)
 
     k = sub.add_parser("check", help="run scenario and campaign files (or folders) and check their requirements")
-    k.add_argument("paths", nargs="+", metavar="PATH", help="scenario or campaign files (or shipped names), or folders of them")
+    k.add_argument("paths", nargs="+", metavar="PATH",
+                   help="scenario or campaign files (or shipped names), or folders of them")
     k.add_argument("--junit", type=out_path, default=None, help="write JUnit XML here (one test case per requirement)")
     k.add_argument("--summary", type=out_path, default=None,
                    help="write a Markdown table here (e.g. $GITHUB_STEP_SUMMARY)")
