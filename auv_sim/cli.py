@@ -1,10 +1,11 @@
 """The ``auv-sim`` command line: run scenarios and the paper's study, open-loop runs, listings.
 
 Exit status: 0 done; 1 the run failed (diverged, left its envelope, its controller failed) or missed
-a requirement; 2 bad input (one line on stderr naming the file, key or option and the value); 74 an output could not be written (a full disk, a
-read-only folder: one line naming the file; the other files are kept); 129 / 130 / 143 interrupted by
-SIGHUP / SIGINT / SIGTERM (the run stops between two steps and what it computed is written); 141
-stdout was closed by its reader (``| head``), quietly, after the files were written.
+a requirement; 2 bad input (one line on stderr naming the file, key or option and the value); 74 an
+output could not be written (a full disk, a read-only folder: one line naming the file; the other
+files are kept); 129 / 130 / 143 interrupted by SIGHUP / SIGINT / SIGTERM (the run stops between two
+steps and what it computed is written); 141 stdout was closed by its reader (``| head``), quietly,
+after the files were written.
 """
 
 from __future__ import annotations
