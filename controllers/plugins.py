@@ -12,6 +12,7 @@ where it shows while the controller is built, :class:`PluginFailed` (the run sto
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import hashlib
 import importlib
@@ -210,7 +211,8 @@ class Plugin(Controller):
     def __init__(self, cls: type, label: str, model: LinearModel, settings: Mapping[str, Any] | None = None):
         self.cls, self.name, self.model = cls, label, model
         self.label = f"plug-in {label!r}"
-        raw = dict(settings or {})
+        self._given = dict(settings or {})  # what a copy is designed from again
+        raw = dict(self._given)
         lim, _ = (raw.pop(k, None) for k in ENGINE_SETTINGS)  # the reference is the metrics', built elsewhere
         if lim is not None and (isinstance(lim, bool) or not isinstance(lim, (int, float))
                                 or not math.isfinite(lim) or lim <= 0):
@@ -238,6 +240,13 @@ class Plugin(Controller):
         self.reset()
         if self.failure is not None:
             raise PluginError(self.failure)
+
+    def __deepcopy__(self, memo) -> "Plugin":
+        """A new design of the plug-in (its class, the same model and settings), not a copy of its
+        objects: the engine copies the controller designed once for every run, and a user class need
+        not be deep-copyable (a lock, a file, a handle); its ``__init__`` runs for each run, as the
+        contract says."""
+        return type(self)(self.cls, self.name, self.model, copy.deepcopy(self._given, memo))
 
     def reset(self) -> None:
         """The plug-in's reset(); one that raises is kept as the failure the next step reports."""

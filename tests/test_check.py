@@ -90,7 +90,8 @@ def test_everything_passing_is_exit_0(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("make, match", [
-    (lambda f: scenario(f, "typo", "settle = { max = 1.0 }\n"), r"typo.toml: \[requirements\] settle: unknown metric"),
+    (lambda f: scenario(f, "typo", "settle = { max = 1.0 }\n"),
+     r"typo.toml: \[requirements\] unknown key\(s\) settle;"),
     (lambda f: scenario(f, "plug", "", controller="nofile.py:X"), r"plug.toml: \[controller\] plug-in 'nofile.py:X': "
                                                                    r"no such file"),
     (lambda f: (f / "broken.toml").write_text("[scenario\n"), r"broken.toml: cannot read it as TOML"),

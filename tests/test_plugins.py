@@ -114,7 +114,7 @@ def test_a_file_plugin_runs_relative_to_its_scenario_and_writes_its_files(plugin
     assert main(["run", str(plugin_scenario), "--no-record", "--csv", "--out", str(out)]) == 0
     rec = json.loads((out / "plug.json").read_text())
     assert rec["status"] == "ok" and rec["controller"] == "sliding.py:Sliding"
-    assert rec["metrics"]["settled"] and rec["metrics"]["worst_delay_margin_s"] > 0  # its frozen_feedback
+    assert rec["metrics"]["settled"] and rec["metrics"]["frozen_delay_margin_s"] > 0  # its frozen_feedback
     assert (out / "plug.csv").exists()
     assert "sliding.py:Sliding on the nonlinear plant" in capsys.readouterr().out
 
@@ -336,3 +336,28 @@ def test_a_controller_subclass_is_a_plugin_too(tmp_path):
     with pytest.raises(PluginError, match=r"plug-in '.*hold.py:Hold': rejected its settings: hold: unknown "
                                           r"setting\(s\) gain"):
         make_controller(f"{tmp_path / 'hold.py'}:Hold", _model(), {"gain": 1.0})
+
+
+LOCKED = CONTROLLER.replace("import numpy as np\n", "import threading\nimport numpy as np\n\nDESIGNS = []\n",
+                            1).replace(
+    "        self.fin_limit_rad = model.fin_limit_rad\n",
+    "        self.fin_limit_rad = model.fin_limit_rad\n        self.lock = threading.Lock()  # not deep-copyable\n"
+    "        DESIGNS.append(self)\n")
+
+
+def test_a_plugin_is_designed_anew_for_each_run_so_its_class_need_not_be_deep_copyable(tmp_path):
+    """The engine designs a controller once and copies it per run; a plug-in's copy is a new design
+    (a lock cannot be deep-copied), and two runs give the same result."""
+    import copy
+    import sys
+
+    write_plugin(tmp_path, LOCKED, "locked.py")
+    sc = load(write_scenario(tmp_path, "locked.py:Sliding", duration=10.0))
+    first, second = run_scenario(sc, with_margins=False), run_scenario(sc, with_margins=False)
+    assert first.status == second.status == "ok"
+    np.testing.assert_array_equal(first.result["fin_cmd"], second.result["fin_cmd"])
+    module = next(m for n, m in sys.modules.items() if n.startswith("auv_sim_plugin_") and hasattr(m, "DESIGNS")
+                  and m.__file__ == str((tmp_path / "locked.py").resolve()))
+    assert len(module.DESIGNS) == 3  # the design kept on the scenario, then one per run
+    with pytest.raises(TypeError, match="lock"):
+        copy.deepcopy(module.DESIGNS[0])  # what copying the user's object would have met

@@ -30,19 +30,19 @@ def test_a_missed_requirement_is_exit_1_with_one_line_each_and_the_json_lists_th
                                  "rms_cmd_error_m = { max = 0.7 }\n")
     assert main(["run", sc, "--no-record", "--out", str(tmp_path / "o")]) == 1
     err = capsys.readouterr().err.strip().splitlines()
-    assert err == ["auv-sim: requirement missed: settling_time_s = 7.83, above its max of 5",
-                   "auv-sim: requirement missed: overshoot_pct = 1.761, above its max of 1"]
+    assert err == ["auv-sim: requirement missed: overshoot_pct = 1.761, above its max of 1",  # metrics' order
+                   "auv-sim: requirement missed: settling_time_s = 7.83, above its max of 5"]
     rec = json.loads((tmp_path / "o" / "req.json").read_text())
     assert [(r["name"], r["bound"], r["passed"]) for r in rec["requirements"]] == [
-        ("status", {"equals": "ok"}, True), ("settling_time_s", {"max": 5.0}, False),
-        ("overshoot_pct", {"max": 1.0}, False), ("rms_cmd_error_m", {"max": 0.7}, True)]
-    assert rec["requirements"][1]["measured"] == rec["metrics"]["settling_time_s"]
+        ("status", {"equals": "ok"}, True), ("overshoot_pct", {"max": 1.0}, False),
+        ("settling_time_s", {"max": 5.0}, False), ("rms_cmd_error_m", {"max": 0.7}, True)]
+    assert rec["requirements"][2]["measured"] == rec["metrics"]["settling_time_s"]
 
 
 def test_requirements_met_are_exit_0_and_min_bounds_work(tmp_path):
     sc = scenario_with(tmp_path, "settling_time_s = { max = 9.0, min = 1.0 }\nworst_delay_margin_s = { min = 0.2 }\n")
     assert main(["run", sc, "--no-record", "--out", str(tmp_path / "o")]) == 0
-    sc = scenario_with(tmp_path, "worst_delay_margin_s = { min = 0.3 }\n", name="dm")  # 0.251 s measured
+    sc = scenario_with(tmp_path, "worst_delay_margin_s = { min = 0.3 }\n", name="dm")  # 0.245 s (real loop)
     assert main(["run", sc, "--no-record", "--out", str(tmp_path / "o")]) == 1
 
 
@@ -63,7 +63,7 @@ def test_a_run_that_does_not_settle_fails_a_settling_bound_and_any_failed_status
 
 
 @pytest.mark.parametrize("text, match", [
-    ("settle_time = { max = 1.0 }\n", r"\[requirements\] settle_time: unknown metric; known: rise_time_s, "),
+    ("settle_time = { max = 1.0 }\n", r"\[requirements\] unknown key\(s\) settle_time; known: rise_time_s, "),
     ("settling_time_s = { maximum = 1.0 }\n", r"\[requirements\] settling_time_s must be a table \{ max = X \}"),
     ("settling_time_s = 12.0\n", r"\[requirements\] settling_time_s must be a table"),
     ("settling_time_s = { max = 'a' }\n", r"\[requirements\] settling_time_s.max must be a finite number, got 'a'"),
@@ -97,7 +97,7 @@ def test_every_shipped_scenario_meets_its_requirements():
         sc = load(name)
         exp = run_scenario(sc)
         if name == "nn-mrac-offline-step":
-            assert not sc.raw.get("requirements") and exp.status == "left-envelope"
+            assert not sc.requirements.bounds() and exp.status == "left-envelope"
             continue
         assert len(exp.requirements) > 2, name
         missed = [v.describe() for v in exp.requirements if not v.passed]

@@ -44,7 +44,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -53,6 +53,7 @@ from ..common.errors import InputError
 from ..common.tomldata import is_plain_name, named_path, read_named
 from ..common.version import VERSION
 from .scenario import load, merged
+from .schema import FrozenTable
 
 CAMPAIGN_DIR = Path(campaigns.__file__).parent  # campaigns/ installs as auv_sim.campaigns (editable or not)
 MAX_RUNS = 1_000_000        # runs (episodes x grid points) in one store
@@ -79,7 +80,8 @@ class Campaign:
     grid: dict[str, list]
     path: Path | None = None
     text: str = field(default="", repr=False)
-    requirements: dict = field(default_factory=dict)  # aggregate -> bound; rows do not depend on it
+    # aggregate -> bound (read-only, experiments/requirements.py); the rows do not depend on it
+    requirements: Mapping[str, Mapping[str, float]] = field(default_factory=FrozenTable)
 
     @property
     def spec_digest(self) -> str:
@@ -196,11 +198,12 @@ def input_digests(c: Campaign) -> dict[str, str]:
     sets: set[str] = set()
     weights: set[str] = set()
     for base in c.bases:
-        sc = load(base)
-        out[f"base scenario {base}"] = _digest({k: v for k, v in sc.raw.items() if k != "requirements"})
-        sets.update(x for x in (sc.plant["coefficients"], sc.plant["design"]) if x != "auto")
-        if sc.controller["settings"].get("weights") is not None:
-            weights.add(str(sc.controller["settings"]["weights"]))
+        sc = _base(base)
+        raw = {k: v for k, v in sc.raw.items() if k != "requirements"}  # the rows do not depend on them
+        out[f"base scenario {base}"] = _digest(raw)
+        sets.update(x for x in (sc.plant.coefficients, sc.plant.design) if x != "auto")
+        if sc.controller.settings.get("weights") is not None:
+            weights.add(str(sc.controller.settings["weights"]))
     # every shipped weights file: a [grid] or [vary] of the controller, the plant or its design can
     # reach any of them, and they are small
     from auv_sim.controllers.nn_mrac import WEIGHTS_DIR
@@ -384,10 +387,6 @@ def _check_space(c: Campaign, where: str) -> None:
     then with every key at its centre (grid: first value) and at the corners of the drawn numbers,
     must make a valid scenario and controller; an error names the key and the value. Distinct
     values one at a time, not the product: a 400 x 100 grid is 500 checks per base scenario."""
-    from ..vehicle.linear import from_coefficients
-    from .experiment import build_controller
-    from .scenario import design_coefficients
-
     keys = {k: [(f"value {i}", v) for i, v in enumerate(vals)] for k, vals in c.grid.items() if k != "scenario"}
     keys.update({k: _extremes(d) for k, d in c.vary.items()})
     centre: dict[str, Any] = {k: vals[0] for k, vals in c.grid.items() if k != "scenario"}
@@ -408,6 +407,6 @@ def _check_space(c: Campaign, where: str) -> None:
             try:
                 sc = c._scenario(base, values, 0, f"{c.name}-check")
                 if not what or any(not k.startswith(_PLANT_ONLY) for k in values):
-                    build_controller(sc, from_coefficients(design_coefficients(sc.plant)))
+                    sc.resolved.controller()  # designed once per base: the checks share its design
             except InputError as e:
                 raise CampaignError(f"{where}: {what + ', ' if what else ''}base scenario {base}: {e}") from None

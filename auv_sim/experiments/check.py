@@ -120,7 +120,9 @@ def run_check(paths: list[str], out: Path, junit: Path | None = None, summary: P
               workers: int | None = None) -> int:
     """Check every file; write the reports (also on an interrupt, with what finished); the exit status."""
     from ..common.interrupts import deferred_signals
+    from .campaign_workers import check_workers
 
+    check_workers(workers)  # before anything runs
     items = load_all(collect(paths))
     done: list[Checked] = []
     stopped = None

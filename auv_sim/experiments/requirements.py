@@ -15,11 +15,13 @@ import dataclasses
 import math
 import re
 from dataclasses import dataclass
+from typing import Mapping
 
 import numpy as np
 
 from ..common.errors import InputError
 from .metrics import RunMetrics, significant
+from .schema import Checker, FrozenTable, key, number, optional
 
 METRICS = tuple(f.name for f in dataclasses.fields(RunMetrics))
 RATES = ("failure_rate", "not_settled_rate")
@@ -62,29 +64,30 @@ def _bound_text(bound: dict) -> str:
     return " and ".join(p for p in parts if p)
 
 
-def check_bounds(where: str, table: dict, names_ok, known: str, error=InputError) -> dict[str, dict]:
-    """The ``[requirements]`` table ``table`` of file ``where`` as {name: {"min"/"max": float}};
-    ``names_ok(name)`` says whether a name can be bounded (``known`` lists them for the message)."""
-    if not isinstance(table, dict):
-        raise error(f"{where}: [requirements] must be a table, got {table!r}")
-    out = {}
-    for name, bound in table.items():
-        if not names_ok(name):
-            raise error(f"{where}: [requirements] {name}: unknown metric; known: {known}")
-        if not isinstance(bound, dict) or not bound or set(bound) - {"min", "max"}:
-            raise error(f"{where}: [requirements] {name} must be a table {{ max = X }}, {{ min = X }} or both, "
-                        f"got {bound!r}")
-        for side, v in bound.items():
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise error(f"{where}: [requirements] {name}.{side} must be a finite number, got {v!r}")
-        if "min" in bound and "max" in bound and bound["min"] > bound["max"]:
-            raise error(f"{where}: [requirements] {name}: min {bound['min']:g} is above max {bound['max']:g}")
-        out[name] = {k: float(bound[k]) for k in ("min", "max") if k in bound}
-    return out
+def bound(c: Checker, table: str, key_: str, v) -> FrozenTable:
+    """A schema check: ``v`` is ``{ max = X }``, ``{ min = X }`` or both; kept as a read-only
+    ``{"min"/"max": float}``."""
+    if not isinstance(v, Mapping) or not v or set(v) - {"min", "max"}:
+        c.fail(table, key_, "must be a table { max = X }, { min = X } or both", v)
+    out = {side: number()(c, table, f"{key_}.{side}", v[side]) for side in ("min", "max") if side in v}
+    if "min" in out and "max" in out and out["min"] > out["max"]:
+        raise c.error(f"{c.where}: [{table}] {key_}: min {out['min']:g} is above max {out['max']:g}")
+    return FrozenTable(out)
 
 
-def check_scenario(where: str, table: dict, error=InputError) -> dict[str, dict]:
-    return check_bounds(where, table, lambda n: n in METRICS, ", ".join(METRICS), error)
+def _bounds(self) -> dict[str, Mapping[str, float]]:
+    """{metric: bound} of the metrics this table bounds, in RunMetrics' order."""
+    return {m: b for m in METRICS if (b := getattr(self, m)) is not None}
+
+
+# [requirements] of a scenario: one optional key per metric of RunMetrics (a new metric can be bounded
+# as soon as it exists), each a bound; like every table, a frozen dataclass of schema keys.
+Requirements = dataclasses.make_dataclass(
+    "Requirements", [(m, "Mapping[str, float] | None", key(None, optional(bound))) for m in METRICS],
+    frozen=True, namespace={"bounds": _bounds})
+Requirements.__module__ = __name__  # pickled by name, as the other tables
+Requirements.__doc__ = ("[requirements]: METRIC = { max = X } and/or { min = X } for any metric of RunMetrics; "
+                        ":meth:`bounds` gives the ones set.")
 
 
 def aggregate_name_ok(name: str) -> bool:
@@ -94,10 +97,18 @@ def aggregate_name_ok(name: str) -> bool:
     return bool(m) and m["metric"] in METRICS and 0 <= float(m["q"]) <= 100
 
 
-def check_campaign(where: str, table: dict, error=InputError) -> dict[str, dict]:
-    return check_bounds(where, table, aggregate_name_ok,
-                        f"{', '.join(RATES)} or METRIC.pNN (NN in 0..100) with METRIC one of {', '.join(METRICS)}",
-                        error)
+def check_campaign(where: str, table, error=InputError) -> FrozenTable:
+    """A campaign spec's ``[requirements]`` as a read-only {aggregate name: bound}, in the file's order."""
+    if not isinstance(table, Mapping):
+        raise error(f"{where}: [requirements] must be a table, got {table!r}")
+    known = f"{', '.join(RATES)} or METRIC.pNN (NN in 0..100) with METRIC one of {', '.join(METRICS)}"
+    c = Checker(where, error)
+    out = {}
+    for name, b in table.items():
+        if not aggregate_name_ok(name):
+            raise error(f"{where}: [requirements] {name}: unknown metric; known: {known}")
+        out[name] = bound(c, "requirements", name, b)
+    return FrozenTable(out)
 
 
 def _within(v: float, bound: dict) -> bool:

@@ -27,7 +27,7 @@ def controller_policy(env, name: str, settings: Mapping[str, Any] | None = None)
         settings = {}  # a plug-in's defaults
     if settings is None:
         try:
-            settings = load(f"{name}-step").controller["settings"]
+            settings = load(f"{name}-step").controller.settings
         except InputError:
             settings = {}
     sc = env.task.scenario.with_changes(controller=Replace({"name": name, "settings": dict(settings)}))

@@ -25,8 +25,10 @@ enum {
 enum {
   U_FIN, U_FIN_CMD, U_RUDDER, U_CURRENT, U_DIST = U_CURRENT + 3, U_FIN_LIMIT = U_DIST + 6, U_FIN_TAU,
   U_FIN_RATE, U_SINE_AMP, U_SINE_FREQ, U_SINE_WHERE, U_SINE_MOMENT,
-  U_HDG_ON, U_HDG_REF, U_HDG_KV, U_HDG_KR, U_HDG_KPSI, U_HDG_KI, U_HDG_INT, U_RUDDER_LIMIT, U_COUNT
+  U_HDG_ON, U_HDG_REF, U_HDG_KV, U_HDG_KR, U_HDG_KPSI, U_HDG_KI, U_HDG_INT, U_RUDDER_LIMIT,
+  U_FIN_DELAY_N, U_FIN_DELAY_AT, U_COUNT
 };
+/* after U_COUNT: the fin command's delay line, U_FIN_DELAY_N commands (fin_delay) */
 /* U_SINE_WHERE: 0 none, 1 added to the fin command, 2 as the pitch moment that much fin gives */
 #define NFEAT_FIXED 9 /* nu|nu| (6) + u^2 ds + u^2 dr + 1 */
 #define MAX_PAIRS 32
@@ -170,6 +172,19 @@ static void fin_update(mjtNum* u, mjtNum cmd, mjtNum dt) {
   u[U_FIN_CMD] = cmd;
 }
 
+/* The fin command's transport delay (FinConfig.delay_s, DelayLine in actuator.py): a ring of n
+ * commands after the fixed slots, U_FIN_DELAY_AT the oldest; returns the command stored n steps
+ * ago and stores cmd in its place. n = 0 (or a ring the userdata cannot hold) passes cmd through. */
+static mjtNum fin_delay(const mjModel* m, mjtNum* u, mjtNum cmd) {
+  int n = (int)u[U_FIN_DELAY_N];
+  if (n <= 0 || U_COUNT + n > m->nuserdata) return cmd;
+  int at = (int)u[U_FIN_DELAY_AT];
+  mjtNum out = u[U_COUNT + at];
+  u[U_COUNT + at] = cmd;
+  u[U_FIN_DELAY_AT] = (mjtNum)((at + 1) % n);
+  return out;
+}
+
 /* The heading hold (auv_sim/vehicle/heading.py designs it; HeadingHold.update is the same in Python):
  * over one physics step the rudder is held at -(k_v v + k_r r + k_psi e + k_i int e), e = psi - psi_ref
  * wrapped to (-pi, pi], v the body-frame sway and r the yaw rate at the step's start, saturated at
@@ -217,10 +232,10 @@ static int step_rows(const mjModel* m, mjData* d, int n, mjtNum fin_cmd, mjtNum*
     memcpy(last_good + 1 + nq, d->qvel, sizeof(mjtNum) * nv);
     if (native) {
       mjtNum* u = d->userdata;
-      mjtNum cmd = fin_cmd;
+      mjtNum cmd = fin_delay(m, u, fin_cmd);
       if (u[U_SINE_WHERE] != 0) { /* the same arithmetic as Disturbances.sine_rad, at the step's start */
         mjtNum s = u[U_SINE_AMP] * sin(u[U_SINE_FREQ] * d->time);
-        if (u[U_SINE_WHERE] == 1) cmd = fin_cmd + s;
+        if (u[U_SINE_WHERE] == 1) cmd = cmd + s;
         else u[U_DIST + 4] = u[U_SINE_MOMENT] * s;
       }
       fin_update(u, cmd, dt);
@@ -248,27 +263,88 @@ int auv_step(const mjModel* m, mjData* d, int n, mjtNum fin_cmd, mjtNum* log, mj
   return step_rows(m, d, n, fin_cmd, log, (size_t)(3 + m->nq + m->nv), last_good);
 }
 
-/* Many vehicles (each its own model and data, so each its own coefficients), n steps each, in one
- * call: the batched closed loop. Vehicle b (only where active[b]) gets fin_cmd[b] and logs step i at
- * log + (i * nb + b) * width, i.e. a log laid out [step][vehicle][width]; last_good[b] as in
- * auv_step. done[b] receives its number of good steps. Returns the number of vehicles that
- * stopped short (0 when all went well); MuJoCo's warning for such a vehicle is kept in
- * warnings + b * AUV_WARNING_SIZE. The arithmetic per vehicle is auv_step's. */
+/* Many vehicles (each its own model and data, so each its own coefficients) stepped in one call: the
+ * closed loop's plant (auv_sim/vehicle/batch.py binds every argument once per run, so a control period
+ * costs one call of three arguments). Vehicle b (only where active[b]) gets fin_cmd[b] and logs step i
+ * at log + (i * nb + b) * width, a log laid out [step][vehicle][width]; last_good[b] as in auv_step.
+ * After the steps, each vehicle's last row is decoded into state[b] = [w, q, z - start[b], theta] (the
+ * controller's input, RemusPlant.depth_plane's arithmetic) and flag[b] says what the loop must look at:
+ * AUV_SHORT (it stopped short: done[b] < n, MuJoCo's warning kept in warnings + b * AUV_WARNING_SIZE),
+ * AUV_NONFINITE (its decoded state is not finite) or AUV_OUTSIDE (a row of the call may be outside its
+ * envelope: envelope[b] = [max pitch, max depth error, surface, lo, hi], lo and hi the depths commanded
+ * so far, relative to the start; the loop confirms it exactly). The arithmetic per vehicle is auv_step's. */
 #define AUV_WARNING_SIZE 256
+enum { AUV_SHORT = 1, AUV_NONFINITE = 2, AUV_OUTSIDE = 4 };
+typedef struct {
+  int nb, width, rows;
+  const mjModel* const* m;
+  mjData* const* d;
+  const int* active;
+  const mjtNum* fin_cmd;
+  mjtNum* log;
+  mjtNum* const* last_good;
+  int* done;
+  char* warnings;
+  const mjtNum* start;
+  const mjtNum* envelope;
+  mjtNum* state;
+  int* flag;
+} auv_batch;
+
 int auv_warning_size(void) { return AUV_WARNING_SIZE; }
-int auv_step_batch(int nb, const mjModel* const* m, mjData* const* d, const int* active, int n,
-                   const mjtNum* fin_cmd, mjtNum* log, int width, mjtNum* const* last_good, int* done,
-                   char* warnings) {
-  int short_ = 0;
+int auv_batch_size(void) { return (int)sizeof(auv_batch); }
+
+/* Vehicle b's raw row decoded into out (flags as above; the envelope test is a quick superset of the
+ * loop's own, which confirms it). */
+static int decode(const auv_batch* B, int b, const mjtNum* row, mjtNum* out) {
+  mjtNum w0 = row[4], x = row[5], y = row[6], z = row[7], vx = row[8], vy = row[9], vz = row[10];
+  mjtNum s = 2.0 * (w0 * y - x * z);
+  s = s < 1.0 ? s : 1.0; /* Python's min(1.0, s) then max(-1.0, .) */
+  s = s > -1.0 ? s : -1.0;
+  out[0] = 2.0 * (x * z + w0 * y) * vx + 2.0 * (y * z - w0 * x) * vy + (1.0 - 2.0 * (x * x + y * y)) * vz;
+  out[1] = row[12];
+  out[2] = row[3] - B->start[b];
+  out[3] = asin(s);
+  if (!isfinite(out[0] + out[1] + out[2] + out[3])) return AUV_NONFINITE;
+  const mjtNum* e = B->envelope + 5 * (size_t)b;
+  mjtNum dz = out[2];
+  if (fabs(out[3]) > e[0] || e[3] - dz > e[1] || dz - e[4] > e[1] || (e[2] != 0 && row[3] < 0.0)) return AUV_OUTSIDE;
+  return 0;
+}
+
+/* Decode every active vehicle's row ``row`` (the state a run starts from); returns the number flagged. */
+int auv_batch_decode(const auv_batch* B, int row) {
+  if (row < 0 || row >= B->rows) return -2;
+  int flagged = 0;
+  for (int b = 0; b < B->nb; b++)
+    if (B->active[b])
+      flagged += (B->flag[b] = decode(B, b, B->log + ((size_t)row * B->nb + b) * B->width, B->state + 4 * (size_t)b)) != 0;
+  return flagged;
+}
+
+/* n steps of every active vehicle logged into rows first_row ..; returns the number of vehicles
+ * flagged, -1 (nothing stepped) where mjcb_passive is not auv_passive (someone replaced it: the
+ * hydrodynamics would not run), -2 where the rows are outside the log. */
+int auv_batch_advance(const auv_batch* B, int first_row, int n) {
+  if (mjcb_passive != auv_passive) return -1;
+  if (first_row < 0 || n < 0 || first_row > B->rows - n) return -2;
+  int nb = B->nb, width = B->width, flagged = 0;
   for (int b = 0; b < nb; b++) {
-    if (!active[b]) { done[b] = 0; continue; }
-    done[b] = step_rows(m[b], d[b], n, fin_cmd[b], log ? log + (size_t)b * width : NULL, (size_t)nb * width,
-                        last_good[b]);
-    if (done[b] < n) {
-      short_++;
-      strncpy(warnings + (size_t)b * AUV_WARNING_SIZE, last_warning, AUV_WARNING_SIZE - 1);
-      warnings[(size_t)b * AUV_WARNING_SIZE + AUV_WARNING_SIZE - 1] = 0;
+    if (!B->active[b]) { B->done[b] = 0; B->flag[b] = 0; continue; }
+    mjtNum* log = B->log + ((size_t)first_row * nb + b) * width;
+    B->done[b] = step_rows(B->m[b], B->d[b], n, B->fin_cmd[b], log, (size_t)nb * width, B->last_good[b]);
+    if (B->done[b] < n) {
+      B->flag[b] = AUV_SHORT;
+      flagged++;
+      strncpy(B->warnings + (size_t)b * AUV_WARNING_SIZE, last_warning, AUV_WARNING_SIZE - 1);
+      B->warnings[(size_t)b * AUV_WARNING_SIZE + AUV_WARNING_SIZE - 1] = 0;
+    } else {
+      int f = 0; /* every row's envelope test; the state (and its finiteness) of the last row */
+      mjtNum tmp[4];
+      for (int i = 0; i < n - 1; i++) f |= decode(B, b, log + (size_t)i * nb * width, tmp) & AUV_OUTSIDE;
+      if (n > 0) f |= decode(B, b, log + (size_t)(n - 1) * nb * width, B->state + 4 * (size_t)b);
+      flagged += (B->flag[b] = f) != 0;
     }
   }
-  return short_;
+  return flagged;
 }
