@@ -19,6 +19,10 @@ Spec (TOML, validated like scenarios)::
     [grid]                       # optional: every episode runs once per combination, on the same draws
     scenario = ["pid-step", "lqr-step"]
 
+    [requirements]               # optional: bounds every grid point must meet (experiments/requirements.py)
+    failure_rate = { max = 0.0 }
+    "settling_time_s.p95" = { max = 15.0 }
+
 Episode i's draws come from ``SeedSequence(seed, spawn_key=(i,))`` alone, so a row does not depend on
 the number of workers or on which batch ran it; the scenario's own seed (sensor noise) comes from
 the same sequence. A ``normal`` with ``bounds`` is sampled exactly as the truncated normal (inverse
@@ -40,7 +44,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 
@@ -49,6 +53,7 @@ from ..common.errors import InputError
 from ..common.tomldata import is_plain_name, named_path, read_named
 from ..common.version import VERSION
 from .scenario import load, merged
+from .schema import FrozenTable
 
 CAMPAIGN_DIR = Path(campaigns.__file__).parent  # campaigns/ installs as auv_sim.campaigns (editable or not)
 MAX_RUNS = 1_000_000        # runs (episodes x grid points) in one store
@@ -57,7 +62,7 @@ DRAWS_VERSION = 2               # bump when the same spec draws other values (in
 UNBOUNDED_SD = 10.0             # an unbounded normal is validated at mean +- this many sd
 MIN_BOUNDS_MASS = 1e-3          # a normal's bounds must hold at least this share of its mass
 DISTRIBUTIONS = ("uniform", "normal", "choice")
-STATUSES = ("ok", "not-settled", "diverged", "left-envelope", "interrupted")
+STATUSES = ("ok", "not-settled", "diverged", "left-envelope", "interrupted", "controller-failed")
 
 
 class CampaignError(InputError):
@@ -75,6 +80,8 @@ class Campaign:
     grid: dict[str, list]
     path: Path | None = None
     text: str = field(default="", repr=False)
+    # aggregate -> bound (read-only, experiments/requirements.py); the rows do not depend on it
+    requirements: Mapping[str, Mapping[str, float]] = field(default_factory=FrozenTable)
 
     @property
     def spec_digest(self) -> str:
@@ -228,10 +235,11 @@ _SPEED_KEYS = ("plant.scale.", "plant.thrust", "plant.speed_mps")
 
 
 def _raw_for_digest(raw) -> dict:
-    """A base scenario's parsed table without the speed-held keys that are at their defaults."""
+    """A base scenario's parsed table without what its rows do not depend on: the speed-held keys
+    at their defaults and the requirements."""
     plant = {k: v for k, v in raw.get("plant", {}).items()
              if not (k in _SPEED_DEFAULTS and v == _SPEED_DEFAULTS[k] and type(v) is type(_SPEED_DEFAULTS[k]))}
-    return {**raw, "plant": plant}
+    return {**{k: v for k, v in raw.items() if k != "requirements"}, "plant": plant}
 
 
 def _nested(key: str, value) -> dict:
@@ -248,9 +256,13 @@ def load_campaign(name_or_path: "str | Path") -> Campaign:
 
 def parse(doc: dict, path: Path | None = None, text: str = "") -> Campaign:
     where = str(path) if path else "<campaign>"
-    unknown = sorted(set(doc) - {"campaign", "vary", "grid"})
+    unknown = sorted(set(doc) - {"campaign", "vary", "grid", "requirements"})
     if unknown:
-        raise CampaignError(f"{where}: unknown table(s) {', '.join(unknown)}; known: campaign, vary, grid")
+        raise CampaignError(f"{where}: unknown table(s) {', '.join(unknown)}; known: campaign, vary, grid, "
+                            "requirements")
+    from .requirements import check_campaign
+
+    requirements = check_campaign(where, doc.get("requirements", {}), CampaignError)
     head = doc.get("campaign")
     if not isinstance(head, dict):
         raise CampaignError(f"{where}: [campaign] missing or not a table")
@@ -303,7 +315,7 @@ def parse(doc: dict, path: Path | None = None, text: str = "") -> Campaign:
             raise CampaignError(f"{where}: [grid] {key} lists {dup!r} more than once")
         _check_one_kind(f"{where}: [grid] {key}", values)
     c = Campaign(name, scenario, episodes, seed, float(duration) if duration is not None else None,
-                 copy.deepcopy(vary), copy.deepcopy(grid), path, text)
+                 copy.deepcopy(vary), copy.deepcopy(grid), path, text, requirements)
     _check_space(c, where)
     return c
 

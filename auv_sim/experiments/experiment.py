@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..vehicle import linear
@@ -26,8 +26,10 @@ MAX_BATCH_ROWS = 2_000_000
 
 @dataclass
 class Experiment:
-    """A finished (or stopped) run. ``status``: "ok", "diverged", "left-envelope" or "interrupted";
-    ``metrics`` is None unless the run completed."""
+    """A finished (or stopped) run. ``status``: "ok", "diverged", "left-envelope", "controller-failed"
+    (a plug-in's step raised or returned what is not a finite number) or "interrupted"; ``metrics`` is
+    None unless the run completed. ``requirements``: the verdicts (experiments/requirements.py);
+    ``notes``: what the controller reports beyond its metrics (steps clipped to the fin limit)."""
 
     scenario: Scenario
     result: RunResult
@@ -36,6 +38,8 @@ class Experiment:
     seconds: float
     error: str = ""
     status: str = "ok"
+    requirements: list = field(default_factory=list)
+    notes: list = field(default_factory=list)
 
 
 def design_model(sc: Scenario) -> linear.LinearModel:
@@ -133,7 +137,10 @@ def _batch_key(sc: Scenario):
 
     if not native.available()[0]:
         return None
-    return (sc.controller.name, sc.controller.prefilter, repr(sorted(sc.controller.settings.items())),
+    from auv_sim.controllers.plugins import absolute
+
+    name = absolute(sc.controller.name, sc.path.parent if sc.path else None)  # one file, one class
+    return (name, sc.controller.prefilter, repr(sorted(sc.controller.settings.items())),
             sc.plant.fin_limit_deg,
             sc.physics_timestep_s, int(round(sc.duration_s / sc.physics_timestep_s)))
 
@@ -202,6 +209,12 @@ def _finish(sc: Scenario, model, ctrl, plant, outcome, seconds: float, record_pa
         res.telemetry.update(history)
         gm, up, lo, pm, dm, rho = worst_real(history)
         margins = (gm, pm, dm, up, lo, rho, *worst(history, frozen=True))
+    from auv_sim.controllers.plugins import failure_of, note_of
+
+    failure = failure_of(ctrl)  # a plug-in's own failure: its message, not the loop's
+    if failure is not None and status != "interrupted":
+        status, error = "controller-failed", failure
+        res.meta.update(status=status, error=error)
     rec = None
     if record_path is not None:
         from .recording import write_recording
@@ -213,7 +226,10 @@ def _finish(sc: Scenario, model, ctrl, plant, outcome, seconds: float, record_pa
                             res.fin_limit_rad, res["theta"], step_time_s=sc.command.step_time_s,
                             step_m=sc.command.final_m, fin_cmd=res["fin_cmd"], roll=res["phi"], yaw=res["psi"],
                             drift=drift_history(res.telemetry), margins=margins)
-    exp = Experiment(sc, res, m, rec, seconds, error, status)
+    from .requirements import evaluate_run
+
+    exp = Experiment(sc, res, m, rec, seconds, error, status, notes=[n for n in [note_of(ctrl)] if n])
+    exp.requirements = evaluate_run(sc.requirements.bounds(), exp)
     if interrupted is not None:
         interrupted.experiment = exp
         raise interrupted

@@ -211,7 +211,7 @@ def design_controller(sc: "Scenario", model: linear.LinearModel, where: str):
     if from_plant:
         settings["fin_limit_deg"] = fin_limit_deg
     try:
-        ctrl = make_controller(sc.controller.name, model, settings)
+        ctrl = make_controller(sc.controller.name, model, settings, sc.path.parent if sc.path else None)
         reference = getattr(ctrl, "ref", None)
         if not isinstance(reference, ReferenceModel):
             reference = reference_settings(ctrl.name, settings.get("reference")).build(model, ctrl.fin_limit_rad,

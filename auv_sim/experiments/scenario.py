@@ -16,6 +16,7 @@ from ..common.tomldata import is_plain_name, read_named
 from ..vehicle.coefficients import FIN_LIMIT_RANGE_DEG, RATED_DEPTH_M
 from . import schema
 from .closed_loop import DEFAULT_START_DEPTH_M, Envelope
+from .requirements import Requirements
 from .schema import (FrozenTable, boolean, choice, integer, key, number, number_table, optional, positive,
                      string, table, thawed)
 from .signals import DepthCommand, Disturbances
@@ -119,6 +120,7 @@ class Scenario:
     command: DepthCommand = _table(DepthCommand)
     disturbance: Disturbances = _table(Disturbances)
     envelope: EnvelopeSpec = _table(EnvelopeSpec)
+    requirements: Requirements = _table(Requirements)
     path: Path | None = None
     raw: Mapping[str, Any] = dataclasses.field(default_factory=FrozenTable, repr=False)
 
