@@ -34,7 +34,8 @@ duration_s = 25.0
 
 [requirements]
 failure_rate = { max = 0.0 }
-"settling_time_s.p95" = { max = 9.0 }
+# LQR settles in 7.8-10.4 s over +-5 % (a peak crossing the 2 % band moves it by 2 s): the bound is not the test
+"settling_time_s.p95" = { max = 12.0 }
 """
 
 
@@ -66,7 +67,7 @@ def test_a_folder_is_checked_into_junit_and_a_summary(suite_folder, tmp_path, ca
     assert failed[0].find("failure").get("message") == "overshoot_pct = 1.761, above its max of 1"
     assert "measured 1.761" in failed[0].find("failure").text
     names = {c.get("name") for c in cases}
-    assert "tiny grid 0: settling_time_s.p95 <= 9" in names and "good: status ok" in names
+    assert "tiny grid 0: settling_time_s.p95 <= 12" in names and "good: status ok" in names
     table = summary.read_text()
     assert "| " + str(suite_folder / "sub" / "bad.toml") + " | bad | overshoot_pct | <= 1 | 1.761 | **FAIL** |" in table
     assert "3 runs or grid points, 8 requirements: 7 passed, 1 failed." in table

@@ -125,7 +125,7 @@ SPEC = """[campaign]
 name = "short"
 scenario = "lqr-step"
 episodes = 3
-duration_s = 20.0
+duration_s = 25.0
 
 [vary]
 "plant.scale.hydrodynamic" = {{ uniform = [0.9, 1.1] }}
@@ -140,7 +140,7 @@ scenario = ["lqr-step", "pid-step"]
 
 def test_campaign_requirements_per_grid_point(tmp_path):
     """Each grid point's aggregates against the spec's bounds: PID overshoots 11 % (lqr-step about 2 %)
-    and does not settle within the 10 s after the step."""
+    and does not settle within the 15 s after the step."""
     from auv_sim.experiments.campaign_run import run_campaign
     from auv_sim.experiments.campaign_store import Store
 
@@ -157,7 +157,7 @@ def test_campaign_requirements_per_grid_point(tmp_path):
     assert lqr_label == "grid 0 (scenario = lqr-step)" and pid_label == "grid 1 (scenario = pid-step)"
     assert all(v.passed for v in lqr)
     assert [v.name for v in pid if not v.passed] == ["overshoot_pct.p50", "settling_time_s.p95"]
-    assert pid[3].measured == math.inf  # PID settles after 17.6 s: not within these 10 s after the step
+    assert pid[3].measured == math.inf  # PID settles after 17.6 s: not within these 15 s after the step
     from auv_sim.experiments.campaign_report import write_report
 
     report = write_report(tmp_path / "store").read_text()
