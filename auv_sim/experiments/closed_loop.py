@@ -138,7 +138,7 @@ def row_control_steps(rows: int, n_sub: int, n: int) -> np.ndarray:
 def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float, *,
                     disturbances: Disturbances = Disturbances(), reference=None,
                     start_depth_m: float = DEFAULT_START_DEPTH_M, initial: dict | None = None,
-                    envelope: Envelope = Envelope(), progress=None) -> RunResult:
+                    envelope: Envelope = Envelope(), progress=None, sensing=None) -> RunResult:
     """Run ``controller`` on ``plant`` for ``duration_s`` (s) from ``plant.reset(depth_m=start_depth_m,
     **initial)``. ``reference`` (a ReferenceModel) gives the depth_ref signal used by the metrics.
 
@@ -148,7 +148,10 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
 
     The engine's batch of one (:func:`engine.run_episodes`), stepped by the controller's own
     ``control``: one plant call per control period (the plant logs every physics step into a
-    preallocated array); the named signals are derived from that log once, at the end."""
+    preallocated array); the named signals are derived from that log once, at the end. ``sensing``
+    (an :class:`~auv_sim.sensing.pipeline.EpisodeSensing`, or None: the state itself) gives the
+    controller the sensors' estimate instead."""
+    from ..sensing.pipeline import sensing_for
     from .engine import plant_batch, run_episodes
 
     check_loop_arguments(plant, controller, command, disturbances, envelope, start_depth_m, initial)
@@ -157,7 +160,8 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
     n = step_count(duration_s, dt)
     apply_sine_input(plant, disturbances)
     ep = run_episodes(plant_batch([plant], n + 1), controller, [command], n, n_sub, disturbances=[disturbances],
-                      starts_m=[start_depth_m], initials=[initial], envelopes=[envelope], progress=progress)
+                      starts_m=[start_depth_m], initials=[initial], envelopes=[envelope], progress=progress,
+                      sensing=sensing_for([sensing], controller.period_s, control_steps(n, n_sub)))
     res = episode_result(ep, 0, command, reference, start_depth_m, controller.fin_limit_rad)
     err = ep.error(0)
     if err is not None:
@@ -170,14 +174,17 @@ def run_closed_loop(plant, controller, command: DepthCommand, duration_s: float,
 
 def run_closed_loop_batch(plants, controllers, commands: list[DepthCommand], duration_s: float, *,
                           disturbances: list[Disturbances], references: list, start_depths_m: list[float],
-                          initials: list[dict], envelopes: list[Envelope]) -> list:
+                          initials: list[dict], envelopes: list[Envelope], sensings: list | None = None) -> list:
     """Run episode b (plant ``plants[b]``, controller ``controllers[b]``, ...) for ``duration_s``
     through the engine (:func:`engine.run_episodes`), every vehicle stepped by one call a control
     period and every controller by one vectorised step (``type(controllers[0]).batch``): the
     plants have one timestep and the controllers one class with equal settings. Returns, per
     episode, its RunResult or its ClosedLoopDiverged (``partial`` attached), what it gives alone;
-    an interrupt stops the whole batch (re-raised)."""
+    an interrupt stops the whole batch (re-raised). ``sensings``: each episode's
+    :class:`~auv_sim.sensing.pipeline.EpisodeSensing` (all None, or none None)."""
     from auv_sim.controllers.base import LoopedBatch
+
+    from ..sensing.pipeline import sensing_for
 
     from .engine import plant_batch, run_episodes
 
@@ -189,8 +196,11 @@ def run_closed_loop_batch(plants, controllers, commands: list[DepthCommand], dur
         cbatch = controllers[0]  # a scalar-only controller alone: its own control, in floats (the same bits)
     for p, d in zip(plants, disturbances):
         apply_sine_input(p, d)
+    sensing = sensing_for(list(sensings) if sensings is not None else [None] * len(plants), controllers[0].period_s,
+                          control_steps(n, n_sub))
     ep = run_episodes(plant_batch(plants, n + 1), cbatch, commands, n, n_sub, disturbances=disturbances,
-                      starts_m=[float(z) for z in start_depths_m], initials=initials, envelopes=envelopes)
+                      starts_m=[float(z) for z in start_depths_m], initials=initials, envelopes=envelopes,
+                      sensing=sensing)
     if ep.interrupted is not None:
         raise ep.interrupted
     out = []

@@ -3,8 +3,9 @@ period at a time, and every run goes through it (``run_closed_loop``: a batch of
 ``run_closed_loop_batch``: many; so ``auv-sim run``, the study, campaigns and replay).
 
 A control period, in order: the command at the period's start; what the controller is given (the
-state decoded from the plant's last row, through the episode's measurement: ``Disturbances.measure``
-today, where sensors and an estimator will go); the controller; the log (fin command, reference
+state decoded from the plant's last row, through the episode's measurement: ``Disturbances.measure``,
+then, where the scenario has them, the sensors and the estimator (:mod:`auv_sim.sensing`), whose
+telemetry joins the controller's); the controller; the log (fin command, reference
 depth, telemetry: one (control steps, episodes) array per signal); the envelope, broach and
 divergence of each episode; an interrupt; the plant over the period. An episode that diverges or
 leaves its envelope stops there with the error it would raise alone; the others go on.
@@ -147,12 +148,16 @@ class _One:
     """A batch of one stepped by its scalar controller: values are floats, the controller's own
     ``control`` is called (the single run's fast path)."""
 
-    def __init__(self, controller, commands: list[DepthCommand], disturbances: list[Disturbances], plants):
+    def __init__(self, controller, commands: list[DepthCommand], disturbances: list[Disturbances], plants,
+                 sensing=None):
         self.command, self.names = commands[0], [controller.name]
         d = disturbances[0]
         self.measure = None if d.is_quiet() else d.measure
         self.state, self.fin_cmd, self.bounds = plants.state[0], plants.fin_cmd, plants.envelope[0]
         self.ctrl = controller
+        self.sensing = sensing
+        if sensing is not None:
+            self.sense = self._sensed
 
     @staticmethod
     def column(a: np.ndarray) -> np.ndarray:
@@ -163,6 +168,13 @@ class _One:
 
     def sense(self, t: float) -> np.ndarray:
         return self.state.copy() if self.measure is None else self.measure(self.state, t)
+
+    def _sensed(self, t: float) -> np.ndarray:
+        x = self.state if self.measure is None else self.measure(self.state, t)
+        return self.sensing.step(t, x[None], self.fin_cmd)[0]
+
+    def sensed_telemetry(self) -> dict:
+        return {k: float(v[0]) for k, v in self.sensing.telemetry().items()}
 
     def control(self, t: float, x: np.ndarray, cmd: float):
         try:
@@ -189,7 +201,7 @@ class _Many:
     """Many episodes stepped by a ControllerBatch: values are (n,) arrays, one entry per episode."""
 
     def __init__(self, controller: ControllerBatch, commands: list[DepthCommand], disturbances: list[Disturbances],
-                 plants):
+                 plants, sensing=None):
         self.ctrl, self.n = controller, plants.n
         self.names = [getattr(c, "name", "") for c in getattr(controller, "controllers", [])] or [""] * self.n
         groups: dict[DepthCommand, list[int]] = {}
@@ -198,6 +210,9 @@ class _Many:
         self.groups = [(c, np.array(idx)) for c, idx in groups.items()]
         self.noisy = [(b, d.measure) for b, d in enumerate(disturbances) if not d.is_quiet()]
         self.plants, self.state, self.fin_cmd = plants, plants.state, plants.fin_cmd
+        self.sensing = sensing
+        if sensing is not None:
+            self.sense = self._sensed
 
     @staticmethod
     def column(a: np.ndarray) -> np.ndarray:
@@ -215,6 +230,12 @@ class _Many:
             if self.plants.active[b]:
                 x[b] = measure(x[b], t)
         return x
+
+    def _sensed(self, t: float) -> np.ndarray:
+        return self.sensing.step(t, _Many.sense(self, t), self.fin_cmd)
+
+    def sensed_telemetry(self) -> dict:
+        return self.sensing.telemetry()
 
     def control(self, t: float, x: np.ndarray, cmd: np.ndarray):
         u = self.ctrl.control(t, x, cmd)
@@ -236,18 +257,19 @@ class _Many:
 
 def run_episodes(plants, controller, commands: list[DepthCommand], n_steps: int, n_sub: int, *,
                  disturbances: list[Disturbances], starts_m: list[float], initials: list[dict | None],
-                 envelopes: list[Envelope], progress=None) -> Episodes:
+                 envelopes: list[Envelope], progress=None, sensing=None) -> Episodes:
     """Run episode b (plant ``plants.plants[b]``, command ``commands[b]``, ...) for ``n_steps`` physics
     steps of which ``n_sub`` make a control period (the last period may be partial: its command is
     held over the steps left), from ``reset(depth_m=starts_m[b], **initials[b])``. ``controller``
     is a ControllerBatch of every episode's controller, or one scalar controller for a batch of
-    one. An interrupt (SIGINT/SIGTERM, taken between two periods) ends every episode where it is
+    one. ``sensing`` (a :class:`~auv_sim.sensing.pipeline.Sensing` of every episode, or None) puts
+    sensors and an estimator between the state and the controller. An interrupt (SIGINT/SIGTERM, taken between two periods) ends every episode where it is
     (``Episodes.interrupted``)."""
     nb = plants.n
     single = not isinstance(controller, ControllerBatch)
     if single and nb != 1:
         raise ValueError("a scalar controller runs a batch of one; give many episodes a ControllerBatch")
-    ops = (_One if single else _Many)(controller, commands, disturbances, plants)
+    ops = (_One if single else _Many)(controller, commands, disturbances, plants, sensing)
     n = n_steps
     n_ctrl = control_steps(n, n_sub)
     ep = Episodes(plants, n, n_sub, np.full((n_ctrl, nb), np.nan), np.full((n_ctrl, nb), np.nan), {})
@@ -285,6 +307,8 @@ def run_episodes(plants, controller, commands: list[DepthCommand], n_steps: int,
                 p.reset(depth_m=float(z0), **(init or {}))
                 d.reset()
             controller.reset()
+            if sensing is not None:
+                sensing.reset()
             plants.start[:] = starts_m
             plants.envelope[:] = [envelope_row(e) for e in envelopes]
             lo, hi = (0.0, 0.0) if single else (plants.envelope[:, 3], plants.envelope[:, 4])
@@ -292,6 +316,11 @@ def run_episodes(plants, controller, commands: list[DepthCommand], n_steps: int,
             step, hold, commands_at, sense, control, extend = (plants.step, ops.hold, ops.commands, ops.sense,
                                                                 ops.control, ops.extend)
             telemetry, reference_depth = controller.telemetry, controller.reference_depth
+            if sensing is not None:
+                ctrl_telemetry, sensed = telemetry, ops.sensed_telemetry
+
+                def telemetry():
+                    return {**ctrl_telemetry(), **sensed()}
             while True:
                 t = times.item(k)
                 cmd = commands_at(t)

@@ -82,7 +82,7 @@ def run_scenario(sc: Scenario, *, record_path: Path | None = None, progress: boo
     try:
         outcome = run_closed_loop(plant, ctrl, sc.command, sc.duration_s, disturbances=sc.disturbance,
                                   reference=reference, initial=initial, envelope=env, start_depth_m=p.start_depth_m,
-                                  progress=bar.update if bar else None)
+                                  progress=bar.update if bar else None, sensing=p.sensing)
     except (ClosedLoopDiverged, RunInterrupted) as e:
         outcome = e
     finally:
@@ -134,7 +134,7 @@ def _batch_key(sc: Scenario):
     if not native.available()[0]:
         return None
     return (sc.controller.name, sc.controller.prefilter, repr(sorted(sc.controller.settings.items())),
-            sc.plant.fin_limit_deg,
+            sc.plant.fin_limit_deg, sc.sensors.is_ideal() and sc.estimator.kind == "none",
             sc.physics_timestep_s, int(round(sc.duration_s / sc.physics_timestep_s)))
 
 
@@ -149,7 +149,7 @@ def _run_batch(scenarios: list[Scenario], record_paths: list, with_margins: bool
             plants, [p.controller for p in parts], [sc.command for sc in scenarios], scenarios[0].duration_s,
             disturbances=[sc.disturbance for sc in scenarios], references=[p.reference for p in parts],
             start_depths_m=[p.start_depth_m for p in parts], initials=[p.initial for p in parts],
-            envelopes=[p.envelope for p in parts])
+            envelopes=[p.envelope for p in parts], sensings=[p.sensing for p in parts])
     finally:
         for p in plants:
             p.close()
@@ -169,6 +169,7 @@ class Prepared:
     initial: dict
     envelope: Envelope
     start_depth_m: float
+    sensing: object = None  # auv_sim.sensing.pipeline.EpisodeSensing, or None: the state itself
 
 
 def _prepare(sc: Scenario) -> Prepared:
@@ -176,7 +177,10 @@ def _prepare(sc: Scenario) -> Prepared:
     r = sc.resolved
     ctrl = r.controller()  # refused before a plant is built
     initial = r.initial
-    return Prepared(r.design_model, ctrl, r.reference, r.plant(), initial, r.envelope, r.start_depth_m)
+    from ..sensing.pipeline import episode_sensing
+
+    return Prepared(r.design_model, ctrl, r.reference, r.plant(), initial, r.envelope, r.start_depth_m,
+                    episode_sensing(sc, r))
 
 
 def _finish(sc: Scenario, model, ctrl, plant, outcome, seconds: float, record_path: Path | None,

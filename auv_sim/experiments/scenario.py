@@ -19,6 +19,7 @@ from .closed_loop import DEFAULT_START_DEPTH_M, Envelope
 from .schema import (FrozenTable, boolean, choice, integer, key, number, number_table, optional, positive,
                      string, table, thawed)
 from .signals import DepthCommand, Disturbances
+from ..sensing.specs import Estimator, Sensors
 
 if TYPE_CHECKING:
     from .resolved import Resolved
@@ -113,6 +114,8 @@ class Scenario:
     command: DepthCommand = _table(DepthCommand)
     disturbance: Disturbances = _table(Disturbances)
     envelope: EnvelopeSpec = _table(EnvelopeSpec)
+    sensors: Sensors = _table(Sensors)
+    estimator: Estimator = _table(Estimator)
     path: Path | None = None
     raw: Mapping[str, Any] = dataclasses.field(default_factory=FrozenTable, repr=False)
 
@@ -236,6 +239,30 @@ def _check_across(c: schema.Checker, v: dict[str, dict[str, Any]], given: dict[s
         if dist[key_] > env[limit_key]:
             c.fail("disturbance", key_, f"(1 sigma) must not exceed the envelope's [envelope] {limit_key} = "
                    f"{env[limit_key]:g}", given["disturbance"][key_])
+    _check_sensing(c, v, given)
+
+
+def _check_sensing(c: schema.Checker, v: dict[str, dict[str, Any]], given: dict[str, dict[str, Any]]) -> None:
+    """[sensors] and [estimator] against each other and [disturbance]: the white measurement noise of
+    [disturbance] is the ideal sensors' (with real sensors, give the noise in [sensors.*]); raw
+    readings (estimator "none") need a sensor for every state."""
+    sensors, est = Sensors(**v["sensors"]), v["estimator"]
+    if sensors.is_ideal() and est["kind"] == "none":
+        return
+    for key_ in ("noise_depth_m", "noise_pitch_deg"):
+        if v["disturbance"][key_]:
+            c.fail("disturbance", key_, "is the noise of the ideal sensors; with [sensors] or [estimator] give it "
+                   "as [sensors.depth] noise_sd_m / [sensors.attitude] noise_sd_rad", given["disturbance"][key_])
+    specs = sensors.specs()
+    if est["kind"] == "none":
+        off = [s for s, sp in specs.items() if not sp.enabled]
+        if off:
+            c.fail("estimator", "kind", f"'none' gives the controller the raw readings and needs every sensor; "
+                   f"[sensors.{off[0]}] is disabled (use 'kalman' or 'complementary')", est["kind"])
+    if est["kind"] == "complementary" and not (specs["depth"].enabled and specs["attitude"].enabled):
+        c.fail("estimator", "kind", "'complementary' needs the depth and attitude sensors", est["kind"])
+    if est["kind"] == "kalman" and not specs["depth"].enabled:
+        c.fail("estimator", "kind", "'kalman' needs the depth sensor (nothing else observes depth)", est["kind"])
 
 
 def _check_command_depths(c: schema.Checker, kind: str, size_m: float, steps, start_depth_m: float,
