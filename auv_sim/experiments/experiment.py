@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass
 from pathlib import Path
+
+import numpy as np
 
 from ..vehicle import linear
 from . import metrics
@@ -200,9 +203,14 @@ def _finish(sc: Scenario, model, ctrl, plant, outcome, seconds: float, record_pa
     if with_margins:
         from .loop_margins import margin_history, worst, worst_real
 
+        seen = None
+        if "z_est_m" in res.telemetry:
+            from ..sensing.pipeline import ESTIMATED
+
+            seen = np.column_stack([res.telemetry[k] for k in ESTIMATED])
         history = margin_history(ctrl, model, res.telemetry, res["t"], sc.plant.fin_time_constant_s,
                                  signals=res.signals, fin=plant.fin.config, dt_s=sc.physics_timestep_s,
-                                 disturbances=sc.disturbance)
+                                 disturbances=sc.disturbance, seen=seen)
         res.telemetry.update(history)
         gm, up, lo, pm, dm, rho = worst_real(history)
         margins = (gm, pm, dm, up, lo, rho, *worst(history, frozen=True))
@@ -217,6 +225,10 @@ def _finish(sc: Scenario, model, ctrl, plant, outcome, seconds: float, record_pa
                             res.fin_limit_rad, res["theta"], step_time_s=sc.command.step_time_s,
                             step_m=sc.command.final_m, fin_cmd=res["fin_cmd"], roll=res["phi"], yaw=res["psi"],
                             drift=drift_history(res.telemetry), margins=margins)
+        if "z_est_m" in res.telemetry:
+            from ..sensing.pipeline import estimation_metrics
+
+            m = dataclasses.replace(m, **estimation_metrics(res, round(ctrl.period_s / sc.physics_timestep_s)))
     exp = Experiment(sc, res, m, rec, seconds, error, status)
     if interrupted is not None:
         interrupted.experiment = exp

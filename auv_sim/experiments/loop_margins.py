@@ -62,12 +62,14 @@ def frozen_margin_history(controller, model, telemetry: dict, t: np.ndarray, fin
     return out
 
 
-def real_margin_history(controller, model, signals: dict, fin, dt_s: float, disturbances=None
+def real_margin_history(controller, model, signals: dict, fin, dt_s: float, disturbances=None, seen=None
                         ) -> dict[str, np.ndarray]:
     """The real loop's margins (REAL_KEYS) at every physics step, held from the last evaluated
     second (module docstring), or {} for a controller without ``state_vector``. ``signals``: the
     run's (t, w, q, z, theta, fin, controller_cmd, depth_cmd), depth relative to the start; ``fin``:
-    the plant's FinConfig; ``disturbances``: the run's, for the noise the controller saw."""
+    the plant's FinConfig; ``disturbances``: the run's, for the noise the controller saw; ``seen``:
+    (rows, 4), where the run had sensors, the estimate the controller was given (replayed instead).
+    The linearised loop is still full-state feedback: an estimator's own dynamics are not in it."""
     from auv_sim.controllers.sampled_loop import NO_LOOP_MARGINS, clone, margins_at, plant_period
 
     t = signals["t"]
@@ -109,18 +111,19 @@ def real_margin_history(controller, model, signals: dict, fin, dt_s: float, dist
                 u_here = u_rec[k]
                 m = NO_LOOP_MARGINS if abs(u_here) >= lim else margins_at(ctrl, plant, s[:plant.size], c, cmd[k])
                 last_s, last, last_i = s, m, k
-        ctrl.control(float(t[k]), x if quiet else disturbances.measure(x, float(t[k])), float(cmd[k]))
+        given = seen[k] if seen is not None else x if quiet else disturbances.measure(x, float(t[k]))
+        ctrl.control(float(t[k]), given, float(cmd[k]))
     hold(len(t))
     return out
 
 
 def margin_history(controller, model, telemetry: dict, t: np.ndarray, fin_tau_s: float, *, signals=None, fin=None,
-                   dt_s: float | None = None, disturbances=None) -> dict[str, np.ndarray]:
+                   dt_s: float | None = None, disturbances=None, seen=None) -> dict[str, np.ndarray]:
     """The frozen-gain history and, given the run's ``signals``, its FinConfig ``fin`` and physics
     step ``dt_s``, the real loop's (:func:`real_margin_history`)."""
     out = frozen_margin_history(controller, model, telemetry, t, fin_tau_s)
     if signals is not None:
-        out.update(real_margin_history(controller, model, signals, fin, dt_s, disturbances))
+        out.update(real_margin_history(controller, model, signals, fin, dt_s, disturbances, seen))
     return out
 
 

@@ -43,6 +43,14 @@ class RunMetrics:
     frozen_gain_margin: float = math.nan    # the same three of the loop with the gains frozen (bias,
     frozen_phase_margin_deg: float = math.nan  # feed-forward and adaptation left out, continuous time:
     frozen_delay_margin_s: float = math.nan  # controllers/margins.py), worst over the run
+    # with sensors ([sensors], [estimator]): the estimate's RMS error per state at the control steps
+    # and its mean NEES (of [w, q, z, theta]: 4 if consistent; NaN without a covariance). Not in LABELS:
+    # the study's tables stay as they are.
+    rms_est_error_w_mps: float = math.nan
+    rms_est_error_q_rad_s: float = math.nan
+    rms_est_error_z_m: float = math.nan
+    rms_est_error_theta_rad: float = math.nan
+    mean_nees: float = math.nan
 
     def as_dict(self) -> dict[str, float]:
         return asdict(self)

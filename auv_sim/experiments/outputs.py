@@ -31,6 +31,13 @@ CSV_COLUMNS = (
     ("depth_command_m", "depth_cmd", "surface"), ("depth_reference_m", "depth_ref", "surface"),
     ("controller_reference_m", "ctrl_ref", "surface"),
 )
+# With sensors or an estimator ([sensors], [estimator]): what was measured and estimated, from the
+# run's telemetry (NaN where a sensor is absent; held between samples); depths NED below the surface.
+SENSING_COLUMNS = (
+    ("z_meas_m", "surface"), ("theta_meas_rad", None), ("q_meas_rad_s", None), ("w_meas_mps", None),
+    ("z_est_m", "surface"), ("w_est_mps", None), ("q_est_rad_s", None), ("theta_est_rad", None),
+    ("z_est_sd_m", None), ("w_est_sd_mps", None), ("q_est_sd_rad_s", None), ("theta_est_sd_rad", None),
+)
 
 
 class OutputSet:
@@ -135,8 +142,13 @@ def write_csv(path: Path, result) -> None:
     """The time history at the physics rate, SI units in the header; depths as :data:`CSV_COLUMNS`."""
     s, z0 = result.signals, result.start_depth_m
     cols = [np.asarray(s[key]) + (z0 if datum == "surface" else 0.0) for _, key, datum in CSV_COLUMNS]
+    head = [h for h, _, _ in CSV_COLUMNS]
+    if "z_est_m" in result.telemetry:
+        tel = result.telemetry
+        cols += [np.asarray(tel[key]) + (z0 if datum == "surface" else 0.0) for key, datum in SENSING_COLUMNS]
+        head += [key for key, _ in SENSING_COLUMNS]
     with path.open("w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
-        w.writerow([h for h, _, _ in CSV_COLUMNS])
+        w.writerow(head)
         for row in zip(*cols):
             w.writerow([f"{v:.9g}" for v in row])

@@ -119,8 +119,13 @@ def scalar_series(result) -> dict[str, np.ndarray]:
         "fin/controller_deg": deg(s["controller_cmd"]), "speed/u_mps": s["u"], "speed/w_mps": s["w"],
         "attitude/roll_deg": deg(s["phi"]), "attitude/yaw_deg": deg(s["psi"]),
     })
+    from ..sensing.pipeline import KEYS as SENSING_KEYS
+
     for key, v in result.telemetry.items():
-        out[f"controller/{key}"] = v
+        if key in SENSING_KEYS:  # measured and estimated (depths NED below the surface)
+            out[f"sensing/{key}"] = v + z0 if key in ("z_meas_m", "z_est_m") else v
+        else:
+            out[f"controller/{key}"] = v
     return out
 
 

@@ -114,6 +114,21 @@ class Sensing:
         return out
 
 
+def estimation_metrics(result, n_sub: int) -> dict[str, float]:
+    """The estimate's RMS error per state (at the control steps: rows every ``n_sub``) and mean NEES of
+    a run, as RunMetrics fields; NaN rows (after a run stopped) are left out."""
+    tel, s = result.telemetry, result.signals
+    out = {}
+    for k, (state, name) in enumerate(zip(("w", "q", "z", "theta"), ("w_mps", "q_rad_s", "z_m", "theta_rad"))):
+        e = (s[state] - tel[ESTIMATED[k]])[::n_sub]
+        e = e[np.isfinite(e)]
+        out[f"rms_est_error_{name}"] = float(np.sqrt(np.mean(e ** 2))) if e.size else float("nan")
+    v = tel[NEES][::n_sub]
+    v = v[np.isfinite(v)]
+    out["mean_nees"] = float(np.mean(v)) if v.size else float("nan")
+    return out
+
+
 def episode_sensing(sc, resolved, controller=None) -> EpisodeSensing | None:
     """The sensing of a scenario's run, or None where it has none (the ideal preset and no estimator:
     the controller is given the state, as before sensors existed)."""

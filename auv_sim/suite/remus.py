@@ -22,6 +22,12 @@ current              60 s     depth_step in a constant current: horizontal, 0-0.
                               direction, plus a vertical part of U(-0.05, 0.05) m/s
 ==================== ======== ===================================================================
 
+Every task takes ``sensors`` (a [sensors] preset name such as "remus100", or a table) and
+``estimator`` (an [estimator] kind or table): then the observations ``w_mps``, ``q_rad_s``,
+``depth_*`` and ``pitch_rad`` are what the sensors measured (held raw readings, or the estimator's
+estimate), drawn per episode from the task's random state, so that a policy can be trained on
+measured observations; reward, termination and the envelope stay on the true state.
+
 An episode ends early, with discount 0 and reward 0, where the plant diverges or the vehicle leaves
 the scenario's ``[envelope]`` (mrac-step's: within 10 m of the depths commanded so far, pitch within
 +-60 deg, below the surface): by the engine's checks (the plant batch's quick test of every physics
@@ -39,6 +45,7 @@ is NED depth, ``depth_change_m`` depth - start depth, errors are depth - command
 from __future__ import annotations
 
 import collections
+import dataclasses
 import math
 
 import mujoco as mj
@@ -183,6 +190,7 @@ class DepthTask(base.Task):
         self.command: DepthCommand = scenario.command
         self.envelope: Envelope = prepared.envelope
         self.fin_limit_rad = prepared.plant.fin.config.limit_rad
+        self.sensing_spec, self.sensing = prepared.sensing, None  # the scenario's sensors, if any
 
     # -- per-episode draws (overridden by the tasks that draw) ---------------------------------
     def draw(self, physics: Physics) -> None:
@@ -196,6 +204,13 @@ class DepthTask(base.Task):
         apply_sine_input(physics.plant, self.scenario.disturbance)
         physics.plants.envelope[0] = envelope_row(self.envelope)
         physics.reset()
+        if self.sensing_spec is not None:  # this episode's sensor noise, drawn from the task's random state
+            from ..sensing.pipeline import Sensing
+
+            spec = dataclasses.replace(self.sensing_spec, seed=int(self.random.randint(2 ** 31)))
+            steps = int(math.ceil(self.scenario.duration_s / CONTROL_TIMESTEP_S)) + 2
+            self.sensing, self._sensed = Sensing([spec], CONTROL_TIMESTEP_S, steps), None
+            self.sensing.reset()
         super().initialize_episode(physics)
 
     def action_spec(self, physics: Physics) -> specs.BoundedArray:
@@ -272,8 +287,20 @@ class DepthTask(base.Task):
             physics.decoded = row, w, q, z, theta, float(self.command(row.item(0)))
         return physics.decoded
 
+    def _measured(self, physics: Physics, row, w, q, z, theta) -> tuple:
+        """(w, q, z, theta) as the sensors and estimator give them (once per control step), or the truth."""
+        if self.sensing is None:
+            return w, q, z, theta
+        if self._sensed is None or self._sensed[0] != physics.rows:
+            truth = np.array([[w, q, z - physics.start_depth_m, theta]])
+            est = self.sensing.step(row.item(0), truth, np.array([physics._fin_cmd]))[0]
+            self._sensed = physics.rows, est
+        w_, q_, dz, theta_ = self._sensed[1].tolist()
+        return w_, q_, dz + physics.start_depth_m, theta_
+
     def get_observation(self, physics: Physics) -> collections.OrderedDict:
         row, w, q, z, theta, cmd = self._decoded(physics)
+        w, q, z, theta = self._measured(physics, row, w, q, z, theta)
         u, roll, heading = RemusPlant.surge_roll_heading(row)
         depth = z - physics.start_depth_m
         obs = collections.OrderedDict()
@@ -337,36 +364,44 @@ def make(task_cls, scenario: Scenario, time_limit_s: float, random=None, environ
     return control.Environment(physics, task_cls(scenario, p, random=random), **kwargs)
 
 
-def _base(duration_s: float, **changes) -> Scenario:
+def _base(duration_s: float, sensors=None, estimator=None, **changes) -> Scenario:
+    """The base scenario for ``duration_s``; ``sensors`` (a preset name or a [sensors] table) makes the
+    observations w, q, depth and pitch measured: the raw readings, held (``estimator`` None), or an
+    estimator's ("kalman", "complementary" or an [estimator] table)."""
+    if sensors is not None:
+        changes["sensors"] = {"preset": sensors} if isinstance(sensors, str) else dict(sensors)
+    if estimator is not None:
+        changes["estimator"] = {"kind": estimator} if isinstance(estimator, str) else dict(estimator)
     return load(BASE_SCENARIO).with_changes(scenario={"duration_s": duration_s}, **changes)
 
 
 @SUITE.add("benchmarking")
-def depth_step(random=None, environment_kwargs=None):
+def depth_step(random=None, environment_kwargs=None, sensors=None, estimator=None):
     """The paper's 2 m step at t = 10 s (the scenario mrac-step), 40 s."""
-    return make(DepthTask, _base(40.0), 40.0, random, environment_kwargs)
+    return make(DepthTask, _base(40.0, sensors, estimator), 40.0, random, environment_kwargs)
 
 
 @SUITE.add("benchmarking")
-def depth_sequence(random=None, environment_kwargs=None):
+def depth_sequence(random=None, environment_kwargs=None, sensors=None, estimator=None):
     """Five random steps, 20 s apart, within 0-8 m below the start, 120 s."""
-    return make(DepthSequence, _base(120.0), 120.0, random, environment_kwargs)
+    return make(DepthSequence, _base(120.0, sensors, estimator), 120.0, random, environment_kwargs)
 
 
 @SUITE.add("benchmarking")
-def depth_step_uncertain(random=None, environment_kwargs=None):
+def depth_step_uncertain(random=None, environment_kwargs=None, sensors=None, estimator=None):
     """depth_step with the hydrodynamic coefficients scaled by U(0.7, 1.3) per episode."""
-    return make(UncertainDepthStep, _base(40.0), 40.0, random, environment_kwargs)
+    return make(UncertainDepthStep, _base(40.0, sensors, estimator), 40.0, random, environment_kwargs)
 
 
 @SUITE.add("benchmarking")
-def sine_disturbance(random=None, environment_kwargs=None):
+def sine_disturbance(random=None, environment_kwargs=None, sensors=None, estimator=None):
     """depth_step plus the paper's 3.5 deg, 0.4 rad/s sinusoid on the stern plane, 60 s."""
-    sc = _base(60.0, disturbance={"sine_amplitude_deg": 3.5, "sine_frequency_rad_s": 0.4, "sine_where": "fin"})
+    sc = _base(60.0, sensors, estimator,
+               disturbance={"sine_amplitude_deg": 3.5, "sine_frequency_rad_s": 0.4, "sine_where": "fin"})
     return make(DepthTask, sc, 60.0, random, environment_kwargs)
 
 
 @SUITE.add("benchmarking")
-def current(random=None, environment_kwargs=None):
+def current(random=None, environment_kwargs=None, sensors=None, estimator=None):
     """depth_step in a constant current drawn per episode, 60 s."""
-    return make(CurrentDepthStep, _base(60.0), 60.0, random, environment_kwargs)
+    return make(CurrentDepthStep, _base(60.0, sensors, estimator), 60.0, random, environment_kwargs)

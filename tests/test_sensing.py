@@ -1,0 +1,142 @@
+"""Sensors and state estimation (auv_sim/sensing): the readings against the declared noise, rates,
+biases and dropouts; the noise's seeds; the Kalman filter's consistency on the linear plant; the
+scenario tables' errors; every shipped controller on the estimate; telemetry in the CSV."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from auv_sim.experiments.closed_loop import control_steps
+from auv_sim.experiments.experiment import run_scenario, run_scenarios
+from auv_sim.experiments.outputs import write_csv
+from auv_sim.experiments.scenario import Replace, ScenarioError, load
+from auv_sim.sensing.consistency import monte_carlo
+from auv_sim.sensing.pipeline import episode_sensing
+from auv_sim.sensing.specs import REMUS100
+
+# the linear plant with the design model its own (no deliberate model error), holding depth
+LINEAR = dict(plant=Replace(kind="linear"), command={"size_m": 0.0}, scenario={"duration_s": 20.0})
+
+
+def _ticks(res) -> slice:
+    return slice(None, None, 2)  # 50 Hz control over 100 Hz physics rows: one row per control step
+
+
+def test_no_sensors_is_no_sensing_stage():
+    """Without [sensors]/[estimator] the engine gets no sensing at all (the study stays bit-identical:
+    tests/test_batch.py pins its figures)."""
+    sc = load("mrac-step")
+    assert episode_sensing(sc, sc.resolved) is None
+    assert "z_est_m" not in run_scenario(sc.with_changes(scenario={"duration_s": 2.0}, command={"time_s": 0.5}), with_margins=False).result.telemetry
+
+
+def test_readings_have_the_declared_noise_rates_and_dropouts():
+    sc = load("lqr-step").with_changes(**LINEAR, sensors={"preset": "remus100", "depth": {"resolution_m": 0.0}},
+                                       estimator={"kind": "kalman"})
+    res = run_scenario(sc, with_margins=False).result
+    tel, k = res.telemetry, _ticks(res)
+    t = res["t"][k]
+    # depth at 10 Hz: a new reading every 5th control step; its error is the declared 0.02 m white noise
+    z_meas, z = tel["z_meas_m"][k], res["z"][k]
+    new = np.flatnonzero(np.diff(z_meas) != 0) + 1
+    assert abs(len(new) / t[-1] - 10.0) < 0.3
+    err = (z_meas - z)[new]
+    assert abs(np.std(err) / REMUS100["depth"].noise_sd - 1) < 0.1 and abs(np.mean(err)) < 0.005
+    # DVL at 8 Hz with 5 % of its samples lost: about 7.6 new readings a second
+    w_new = np.count_nonzero(np.diff(tel["w_meas_mps"][k]) != 0)
+    assert 7.0 < w_new / t[-1] < 8.0
+    # the gyro at 50 Hz: noise density x sqrt(50 Hz) on top of a slowly drifting bias
+    dq = tel["q_meas_rad_s"][k] - res["q"][k]
+    assert abs(np.std(np.diff(dq)) / math.sqrt(2) / (3.394e-4 * math.sqrt(50.0)) - 1) < 0.1
+
+
+def test_bias_resolution_latency_and_pressure_settings():
+    table = {"preset": "ideal", "depth": {"bias_m": 0.3, "resolution_m": 0.1, "water_density_kg_m3": 1000.0,
+                                          "assumed_density_kg_m3": 1025.0},
+             "gyro": {"bias_rad_s": 0.01}, "attitude": {"latency_s": 0.1}}
+    sc = load("lqr-step").with_changes(**LINEAR, sensors=table, estimator={"kind": "none"})
+    res = run_scenario(sc, with_margins=False).result
+    tel, k = res.telemetry, _ticks(res)
+    assert np.allclose(tel["q_meas_rad_s"][k] - res["q"][k], 0.01)
+    z_abs = res["z"][k] + res.start_depth_m
+    expect = np.round((z_abs * 1000.0 / 1025.0 + 0.3 - res.start_depth_m) / 0.1) * 0.1  # the sensor's datum: the start
+    assert np.allclose(tel["z_meas_m"][k], expect, atol=1e-9)
+    assert np.allclose(tel["theta_meas_rad"][k][5:], res["theta"][k][:-5])  # 0.1 s = 5 control steps late
+
+
+def test_noise_comes_from_the_seed_and_not_from_the_batch():
+    sc = load("mrac-step").with_changes(sensors={"preset": "remus100"}, estimator={"kind": "kalman"},
+                                        scenario={"duration_s": 5.0}, command={"time_s": 1.0})
+    a, b, c = (sc.with_changes(scenario={"seed": s}) for s in (1, 1, 2))
+    ra, rb, rc = (run_scenario(x, with_margins=False).result.telemetry["z_meas_m"] for x in (a, b, c))
+    assert np.array_equal(ra, rb) and not np.array_equal(ra, rc)
+    together = run_scenarios([c, a], batch=True, with_margins=False)
+    assert np.array_equal(together[1].result.telemetry["z_meas_m"], ra)
+
+
+def test_kalman_filter_is_consistent_on_the_linear_plant():
+    """NEES within the chi-square band on average, innovations of unit variance and white. A filter
+    with its fin input's sign flipped (or a model other than the plant's) fails the NEES figure."""
+    sc = load("lqr-step").with_changes(plant=Replace(kind="linear"), scenario={"duration_s": 30.0},
+                                       sensors={"preset": "remus100"},
+                                       estimator={"kind": "kalman", "process_noise_w_mps2_rthz": 1e-6,
+                                                  "process_noise_q_rad_s2_rthz": 1e-6})
+    out = monte_carlo(sc, range(10))
+    lo, hi = out["nees_bounds"]
+    assert 2.0 < out["nees_mean"] < hi, out
+    for s, v in out["nis_mean"].items():
+        assert 0.85 < v < 1.15, (s, v)
+    for s, (worst, bound) in out["whiteness"].items():
+        assert worst < 2.0 * bound, (s, worst, bound)
+    wrong = load("lqr-step").with_changes(plant={"kind": "linear"}, scenario={"duration_s": 30.0},
+                                          sensors={"preset": "remus100"}, estimator=sc.raw["estimator"])
+    assert monte_carlo(wrong, range(3))["nees_mean"] > 2 * hi  # the design model's buoyancy is not the plant's
+
+
+@pytest.mark.parametrize("name", ["pid-step", "lqr-step", "mrac-step", "nn-mrac-step"])
+@pytest.mark.parametrize("kind", ["kalman", "complementary"])
+def test_every_controller_runs_on_the_estimate(name, kind):
+    sc = load(name).with_changes(sensors={"preset": "remus100"}, estimator={"kind": kind},
+                                 scenario={"duration_s": 25.0})
+    exp = run_scenario(sc, with_margins=False)
+    assert exp.status == "ok", exp.error
+    m = exp.metrics
+    assert m.rms_est_error_z_m < 0.05 and m.rms_est_error_theta_rad < math.radians(1.0)
+    assert math.isfinite(m.mean_nees) == (kind == "kalman")
+
+
+def test_csv_carries_measurement_and_estimate(tmp_path):
+    sc = load("pid-step").with_changes(sensors={"preset": "remus100", "dvl": {"enabled": False}},
+                                       estimator={"kind": "kalman"}, scenario={"duration_s": 2.0},
+                                       command={"time_s": 0.5})
+    exp = run_scenario(sc, with_margins=False)
+    write_csv(tmp_path / "r.csv", exp.result)
+    head = (tmp_path / "r.csv").read_text().splitlines()[0].split(",")
+    for col in ("z_meas_m", "theta_meas_rad", "q_meas_rad_s", "w_meas_mps", "z_est_m", "w_est_mps", "q_est_rad_s",
+                "theta_est_rad", "z_est_sd_m", "w_est_sd_mps", "q_est_sd_rad_s", "theta_est_sd_rad"):
+        assert col in head
+    data = np.genfromtxt(tmp_path / "r.csv", delimiter=",", names=True)
+    assert np.isnan(data["w_meas_mps"]).all() and np.isfinite(data["w_est_mps"]).all()
+    assert abs(data["z_est_m"][0] - data["depth_m"][0]) < 0.1  # NED depth, the datum of depth_m
+
+
+@pytest.mark.parametrize("table, message", [
+    ({"sensors": {"depth": {"noise_sd": 0.1}}}, "[sensors.depth] unknown key(s) noise_sd"),
+    ({"sensors": {"dvl": {"dropout": 1.5}}}, "[sensors] dvl.dropout must be <= 0.99"),
+    ({"sensors": {"preset": "remus"}}, "[sensors] preset 'remus' unknown"),
+    ({"sensors": {"preset": "remus100", "dvl": {"enabled": False}}, "estimator": {"kind": "none"}},
+     "[estimator] kind 'none' gives the controller the raw readings and needs every sensor"),
+    ({"sensors": {"preset": "remus100"}, "disturbance": {"noise_depth_m": 0.1}},
+     "[disturbance] noise_depth_m is the noise of the ideal sensors"),
+])
+def test_bad_tables_name_the_key(table, message):
+    with pytest.raises(ScenarioError) as e:
+        load("pid-step").with_changes(**table)
+    assert message in str(e.value)
+
+
+def test_control_steps_cover_the_run():
+    assert control_steps(4000, 2) == 2001  # what the sensors pre-draw: one row per control step
