@@ -75,6 +75,8 @@ class KalmanBatch:
             self.h[k, names.index("theta_lagged") if (c == "attitude" and lag) else STATE_INDEX[c]] = 1.0
             if c in biased:
                 self.h[k, names.index(f"bias_{c}")] = 1.0
+        self.rows = [tuple(int(i) for i in np.flatnonzero(row)) for row in self.h]
+        self.phi_t = self.phi.transpose(0, 2, 1).copy()
         self.r = sample_sd ** 2 + resolution ** 2 / 12.0  # (n, m)
         self.r = np.maximum(self.r, 1e-12)  # an exact sensor: a tiny variance, never a division by zero
         p0 = np.zeros((nx, nx))
@@ -148,26 +150,39 @@ class KalmanBatch:
 
     def step(self, j: int, readings: np.ndarray, fresh: np.ndarray, u_prev: np.ndarray) -> None:
         """Predict over the last period with the command held then (clipped to the fin limit), then
-        update with each sensor that has a new reading."""
+        update with each sensor that has a new reading (a measurement row is one state, or a state
+        plus its bias state: P h and h' P h are sums of P's columns and entries)."""
         if j:
             u = np.clip(u_prev, -self.limit, self.limit)
             self.x = np.einsum("bij,bj->bi", self.phi, self.x) + self.gam * u[:, None]
-            self.p = self.phi @ self.p @ self.phi.transpose(0, 2, 1) + self.qd
-        self.nis[:] = np.nan
-        for k in range(len(self.channels)):
+            self.p = self.phi @ self.p @ self.phi_t + self.qd
+        nis = self.nis
+        nis[:] = np.nan
+        x, p = self.x, self.p
+        for k, cols in enumerate(self.rows):
             use = fresh[:, k]
             if not use.any():
                 continue
-            h = self.h[k]
-            ph = self.p @ h  # (n, nx)
-            s = ph @ h + self.r[:, k]
-            gain = ph / s[:, None]
-            nu = readings[:, k] - self.x @ h
-            self.nis[:, k] = np.where(use, nu / np.sqrt(s), np.nan)
-            g = np.where(use[:, None], gain, 0.0)
-            self.x = self.x + g * nu[:, None]
-            ikh = np.eye(len(self.names))[None] - g[:, :, None] * h[None, None, :]
-            self.p = ikh @ self.p @ ikh.transpose(0, 2, 1) + (g[:, :, None] * g[:, None, :]) * self.r[:, k, None, None]
+            if len(cols) == 1:
+                i = cols[0]
+                ph = p[:, :, i]
+                s = p[:, i, i] + self.r[:, k]
+                nu = readings[:, k] - x[:, i]
+            else:
+                i, b = cols
+                ph = p[:, :, i] + p[:, :, b]
+                s = ph[:, i] + ph[:, b] + self.r[:, k]
+                nu = readings[:, k] - x[:, i] - x[:, b]
+            rs = 1.0 / np.sqrt(s)
+            if use.all():
+                nis[:, k] = nu * rs
+                g = ph * (rs * rs)[:, None]
+            else:
+                nis[:, k] = np.where(use, nu * rs, np.nan)
+                g = ph * np.where(use, rs * rs, 0.0)[:, None]
+            x += g * nu[:, None]
+            p -= g[:, :, None] * ph[:, None, :]  # (I - K h) P, the optimal gain's form
+        self.p = 0.5 * (p + p.transpose(0, 2, 1))
 
     def estimate(self) -> tuple[np.ndarray, np.ndarray]:
         """([w, q, z, theta] estimated, their sd), (n, 4) each."""

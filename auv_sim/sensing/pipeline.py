@@ -62,6 +62,7 @@ class _Group:
         else:
             self.est = HeldBatch(ch)
         self.cols = [SENSORS.index(c) for c in ch]
+        self.whole = False  # set by Sensing: the group is every episode, in order, with every sensor
 
 
 class Sensing:
@@ -75,6 +76,8 @@ class Sensing:
             groups.setdefault(e.structure(), []).append(b)
         self.groups = [_Group([episodes[b] for b in idx], np.array(idx), period_s, n_ctrl) for idx in groups.values()]
         self.seeds = [e.seed for e in episodes]
+        g = self.groups[0]
+        g.whole = len(self.groups) == 1 and len(g.cols) == len(SENSORS) and np.array_equal(g.idx, np.arange(self.n))
         self.j = 0
         self.meas = np.full((self.n, len(SENSORS)), np.nan)
         self.est, self.sd = np.zeros((self.n, 4)), np.zeros((self.n, 4))
@@ -91,6 +94,15 @@ class Sensing:
         """The state the controller is given at time ``t`` (s): (n, 4) [w, q, z, theta], from the true
         states ``truth`` (n, 4) and the commands held over the last period ``u_prev`` (n,)."""
         j = self.j
+        if len(self.groups) == 1 and self.groups[0].whole:  # every episode one group, all sensors: no indexing
+            g = self.groups[0]
+            y = g.bank.step(j, t, truth)
+            g.est.step(j, y, g.bank.fresh, u_prev)
+            self.est, self.sd = g.est.estimate()
+            self.meas, self.nis = y, g.est.nis
+            self.nees_ = g.est.nees(truth)
+            self.j = j + 1
+            return self.est.copy()
         for g in self.groups:
             i = g.idx
             x = truth[i]

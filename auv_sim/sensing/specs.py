@@ -159,11 +159,13 @@ class Estimator:
     """[estimator]: ``kind`` "none" (the raw measurements, held), "kalman" (on the design model, fin
     command input, bias states, multi-rate updates) or "complementary"; the Kalman filter's process
     noise (white accelerations, per sqrt(Hz)) on heave and pitch, and the complementary filter's
-    crossover."""
+    crossover. The default process noise is what makes the filter about consistent on the nonlinear
+    plant's nominal step (mean NEES 4.2 with LQR, 6.5 with MRAC; docs/sensors.md): the design
+    model's error, as white noise."""
 
     kind: str = key("none", choice(*ESTIMATORS))
-    process_noise_w_mps2_rthz: float = key(0.02, number(0))
-    process_noise_q_rad_s2_rthz: float = key(0.01, number(0))
+    process_noise_w_mps2_rthz: float = key(0.1, number(0))
+    process_noise_q_rad_s2_rthz: float = key(0.05, number(0))
     crossover_hz: float = key(0.1, number(0, lo_open=True))
 
 
