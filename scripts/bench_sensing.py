@@ -1,6 +1,7 @@
 """What sensors plus the Kalman filter cost, per simulated second: a single run and a batch of 16
 episodes (the campaigns' path), each with the state itself and with the remus100 sensors and the
-Kalman filter; the best of ``--repeat`` timings. The issue's target is <= 1.3x.
+Kalman filter; the best of ``--repeat`` timings, in CPU time of this process (steadier than wall
+time on a shared machine). The issue's target is <= 1.3x.
 
 Run: python scripts/bench_sensing.py [--controller mrac] [--repeat 3] [--batch 16]
 """
@@ -20,9 +21,9 @@ def best(fn, repeat: int) -> float:
     fn()  # warm: the native library, the designs, the filter's discretisation
     out = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         fn()
-        out.append(time.perf_counter() - t0)
+        out.append(time.process_time() - t0)
     return min(out)
 
 
@@ -41,9 +42,9 @@ def main() -> None:
                               [sc.with_changes(scenario={"seed": s}) for s in range(args.batch)], batch=True,
                               with_margins=False))):
         n = 1 if label == "single run" else args.batch
-        plain = best(lambda: runner(base), args.repeat) / (sim_s * n) * 1e3
+        plain = best(lambda r=runner: r(base), args.repeat) / (sim_s * n) * 1e3
         sensed_sc = base.with_changes(**SENSING)
-        sensed = best(lambda: runner(sensed_sc), args.repeat) / (sim_s * n) * 1e3
+        sensed = best(lambda r=runner, s=sensed_sc: r(s), args.repeat) / (sim_s * n) * 1e3
         print(f"| {label} | {plain:.3f} | {sensed:.3f} | {sensed / plain:.2f} |", flush=True)
 
 

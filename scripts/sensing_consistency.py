@@ -20,9 +20,9 @@ def main() -> None:
     args = ap.parse_args()
     exact = {"process_noise_w_mps2_rthz": 1e-6, "process_noise_q_rad_s2_rthz": 1e-6}
     cases = {
-        "linear, filter model = plant (Q ~ 0)": (dict(plant=Replace(kind="linear")), exact),
-        "linear, design B = W, plant B = 299 N (Q ~ 0)": (dict(plant={"kind": "linear"}), exact),
-        "linear, design mismatch, default Q": (dict(plant={"kind": "linear"}), {}),
+        "linear, filter model = plant (Q ~ 0)": ({"plant": Replace(kind="linear")}, exact),
+        "linear, design B = W, plant B = 299 N (Q ~ 0)": ({"plant": {"kind": "linear"}}, exact),
+        "linear, design mismatch, default Q": ({"plant": {"kind": "linear"}}, {}),
         "nonlinear (default Q)": ({}, {}),
     }
     print("| case | runs | mean NEES (4 if consistent) | 95 % band of the run-average | steps inside | "
@@ -40,7 +40,8 @@ def main() -> None:
         nis = " / ".join(f"{out['nis_mean'][s]:.2f}" for s in ("depth", "attitude", "gyro", "dvl"))
         white = " / ".join(f"{w:.3f}<{b:.3f}" if w < b else f"{w:.3f}>{b:.3f}"
                            for w, b in (out["whiteness"][s] for s in ("depth", "attitude", "gyro", "dvl")))
-        print(f"| {label} | {out['runs']} | {out['nees_mean']:.2f} | {lo:.2f}-{hi:.2f} | {out['inside']:.0%} | {nis} | "
+        runs = f"{out['runs']}" + (f" ({len(out['failed'])} failed: {out['failed'][0][:60]})" if out["failed"] else "")
+        print(f"| {label} | {runs} | {out['nees_mean']:.2f} | {lo:.2f}-{hi:.2f} | {out['inside']:.0%} | {nis} | "
               f"{white} |", flush=True)
 
 

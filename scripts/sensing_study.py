@@ -61,8 +61,9 @@ def robust(args) -> None:
     rng = np.random.default_rng(args.seed)
     scales = rng.uniform(0.7, 1.3, args.robust)
     sensing = {"sensors": {"preset": "remus100"}, "estimator": {"kind": args.estimator}}
-    print("| controller | sensing | ok | p50 settle (s) | p95 settle (s) | p95 overshoot (%) | median RMS fin rate (deg/s) |")
-    print("|---|---|---:|---:|---:|---:|---:|")
+    print("| controller | sensing | ok | not settled | p50 settle (s) | p95 settle (s) | p95 overshoot (%) | "
+          "median RMS fin rate (deg/s) |")
+    print("|---|---|---:|---:|---:|---:|---:|---:|")
     for name in args.controllers:
         for label, extra in (("state", {}), (f"remus100 + {args.estimator}", sensing)):
             scs = [load(f"{name}-step").with_changes(plant={"scale": {"hydrodynamic": float(k)}},
@@ -70,8 +71,9 @@ def robust(args) -> None:
             exps = run_scenarios(scs, batch=True, with_margins=False)
             ms = [e.metrics for e in exps if e.metrics is not None]
             settle = np.array([m.settling_time_s for m in ms])
-            print(f"| {name} | {label} | {len(ms)}/{len(exps)} | {np.percentile(settle, 50):.1f} | "
-                  f"{np.percentile(settle, 95):.1f} | {np.percentile([m.overshoot_pct for m in ms], 95):.1f} | "
+            p50, p95 = (np.percentile(settle, q, method="higher") for q in (50, 95))  # inf: not settled
+            print(f"| {name} | {label} | {len(ms)}/{len(exps)} | {int(np.sum(~np.isfinite(settle)))} | {p50:.1f} | "
+                  f"{p95:.1f} | {np.percentile([m.overshoot_pct for m in ms], 95):.1f} | "
                   f"{np.median([m.rms_fin_rate_deg_s for m in ms]):.1f} |", flush=True)
 
 

@@ -18,7 +18,7 @@ from auv_sim.sensing.pipeline import episode_sensing
 from auv_sim.sensing.specs import REMUS100
 
 # the linear plant with the design model its own (no deliberate model error), holding depth
-LINEAR = dict(plant=Replace(kind="linear"), command={"size_m": 0.0}, scenario={"duration_s": 20.0})
+LINEAR = {"plant": Replace(kind="linear"), "command": {"size_m": 0.0}, "scenario": {"duration_s": 20.0}}
 
 
 def _ticks(res) -> slice:
@@ -85,7 +85,8 @@ def test_kalman_filter_is_consistent_on_the_linear_plant():
                                        estimator={"kind": "kalman", "process_noise_w_mps2_rthz": 1e-6,
                                                   "process_noise_q_rad_s2_rthz": 1e-6})
     out = monte_carlo(sc, range(10))
-    lo, hi = out["nees_bounds"]
+    assert not out["failed"]
+    _lo, hi = out["nees_bounds"]
     assert 2.0 < out["nees_mean"] < hi, out
     for s, v in out["nis_mean"].items():
         assert 0.85 < v < 1.15, (s, v)

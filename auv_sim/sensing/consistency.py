@@ -17,13 +17,14 @@ def monte_carlo(sc, seeds, *, skip_s: float = 1.0) -> dict:
     steps after ``skip_s`` whose average NEES lies within the bounds), "whiteness": {sensor: (largest
     |autocorrelation| of its normalised innovations at lags 1-10, averaged over the runs, and the
     95 % bound of white noise)}, "nis_mean": {sensor: mean squared normalised innovation (1 if
-    consistent)}}."""
+    consistent)}, "failed": the runs that stopped early, left out}."""
     from ..experiments.experiment import run_scenario
 
     runs = [run_scenario(sc.with_changes(scenario={"seed": int(s)}), with_margins=False) for s in seeds]
-    bad = [r.error for r in runs if r.status != "ok"]
-    if bad:
-        raise RuntimeError(f"a Monte-Carlo run failed: {bad[0]}")
+    failed = [f"seed {r.scenario.seed}: {r.error}" for r in runs if r.status != "ok"]
+    runs = [r for r in runs if r.status == "ok"]  # a run that stopped early has no full history to average
+    if not runs:
+        raise RuntimeError(f"every Monte-Carlo run failed: {failed[0]}")
     n_sub = round(runs[0].scenario.resolved.controller().period_s / sc.physics_timestep_s)
     t = runs[0].result["t"][::n_sub]
     nees = np.array([r.result.telemetry["nees"][::n_sub] for r in runs])
@@ -31,7 +32,7 @@ def monte_carlo(sc, seeds, *, skip_s: float = 1.0) -> dict:
     n = len(runs)
     lo, hi = chi2.ppf(0.025, 4 * n) / n, chi2.ppf(0.975, 4 * n) / n
     avg = nees[:, keep].mean(axis=0)
-    out = {"runs": n, "nees_mean": float(avg.mean()), "nees_bounds": (float(lo), float(hi)),
+    out = {"runs": n, "failed": failed, "nees_mean": float(avg.mean()), "nees_bounds": (float(lo), float(hi)),
            "inside": float(np.mean((avg >= lo) & (avg <= hi))), "whiteness": {}}
     for s in ("depth", "attitude", "gyro", "dvl"):
         key = f"nis_{s}"

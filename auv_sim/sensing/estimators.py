@@ -18,7 +18,6 @@ import numpy as np
 from scipy.linalg import expm
 
 from ..vehicle.linear import zoh
-
 from .specs import Estimator, SensorSpec
 
 

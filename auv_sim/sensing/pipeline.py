@@ -163,5 +163,14 @@ def sensing_for(sensings: list, period_s: float, n_ctrl: int) -> Sensing | None:
     return Sensing(sensings, period_s, n_ctrl)
 
 
-__all__ = ["Sensing", "EpisodeSensing", "episode_sensing", "sensing_for", "KEYS", "MEASURED", "ESTIMATED",
-           "ESTIMATED_SD", "SensorSpec"]
+__all__ = [
+    "ESTIMATED",
+    "ESTIMATED_SD",
+    "KEYS",
+    "MEASURED",
+    "EpisodeSensing",
+    "Sensing",
+    "SensorSpec",
+    "episode_sensing",
+    "sensing_for",
+]

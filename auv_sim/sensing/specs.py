@@ -9,8 +9,9 @@ the preset's; ``enabled = false`` leaves a sensor out. Units are SI and radians,
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field, replace
-from typing import Any, Mapping
+from typing import Any
 
 from ..experiments.schema import FrozenTable, choice, frozen, key, number, table
 
@@ -117,7 +118,7 @@ def _sensor_table(c, table_, key_, v):
                 c.fail(table_, where, "must be true or false", x)
         elif k == "dropout":
             number(0, hi=0.99)(c, table_, where, x)
-        elif k == "bias_tau_s" or k.endswith("_pa") or k.endswith("_kg_m3"):
+        elif k == "bias_tau_s" or k.endswith(("_pa", "_kg_m3")):
             number(0, lo_open=True)(c, table_, where, x)
         elif k.startswith("bias_") and not k.startswith("bias_sd"):
             number()(c, table_, where, x)
@@ -169,5 +170,15 @@ class Estimator:
     crossover_hz: float = key(0.1, number(0, lo_open=True))
 
 
-__all__ = ["SENSORS", "SensorSpec", "Sensors", "Estimator", "PRESETS", "REMUS100", "IDEAL", "toml_keys",
-           "FrozenTable", "field"]
+__all__ = [
+    "IDEAL",
+    "PRESETS",
+    "REMUS100",
+    "SENSORS",
+    "Estimator",
+    "FrozenTable",
+    "SensorSpec",
+    "Sensors",
+    "field",
+    "toml_keys",
+]
