@@ -34,6 +34,14 @@ class RunMetrics:
     max_roll_deg: float = math.nan          # largest |roll|
     max_yaw_deg: float = math.nan           # largest |heading - initial heading|
     max_gain_drift: float = math.nan        # adaptive controllers: largest |K - K(0)| (2-norm), or |w - w(0)|
+    # with sensors ([sensors], [estimator]): the estimate's RMS error per state at the control steps
+    # and its mean NEES (of [w, q, z, theta]: 4 if consistent; NaN without a covariance). Not in LABELS:
+    # the study's tables stay as they are.
+    rms_est_error_w_mps: float = math.nan
+    rms_est_error_q_rad_s: float = math.nan
+    rms_est_error_z_m: float = math.nan
+    rms_est_error_theta_rad: float = math.nan
+    mean_nees: float = math.nan
     worst_gain_margin: float = math.nan     # of the real sampled loop, every controller state included,
     worst_phase_margin_deg: float = math.nan  # linearised on the design model where the run's state moved
     worst_delay_margin_s: float = math.nan  # (experiments/loop_margins.py): the gain margin nearest 1, the
@@ -43,14 +51,6 @@ class RunMetrics:
     frozen_gain_margin: float = math.nan    # the same three of the loop with the gains frozen (bias,
     frozen_phase_margin_deg: float = math.nan  # feed-forward and adaptation left out, continuous time:
     frozen_delay_margin_s: float = math.nan  # controllers/margins.py), worst over the run
-    # with sensors ([sensors], [estimator]): the estimate's RMS error per state at the control steps
-    # and its mean NEES (of [w, q, z, theta]: 4 if consistent; NaN without a covariance). Not in LABELS:
-    # the study's tables stay as they are.
-    rms_est_error_w_mps: float = math.nan
-    rms_est_error_q_rad_s: float = math.nan
-    rms_est_error_z_m: float = math.nan
-    rms_est_error_theta_rad: float = math.nan
-    mean_nees: float = math.nan
 
     def as_dict(self) -> dict[str, float]:
         return asdict(self)
@@ -99,6 +99,7 @@ LABELS = {
     "frozen_delay_margin_s": "frozen-gain DM (s)",
 }
 CHATTER_HYSTERESIS_RAD = math.radians(0.05)
+MARGIN_FIELDS = tuple(f.name for f in fields(RunMetrics))[-9:]  # the real loop's six, the frozen-gain three
 
 
 def fin_chatter(t, fin_cmd, hysteresis_rad: float = CHATTER_HYSTERESIS_RAD) -> tuple[float, float]:
@@ -159,4 +160,5 @@ def compute(t, depth, command, reference, fin, fin_limit_rad, pitch, *, step_tim
         float(np.max(np.abs(depth - reference))), math.degrees(float(np.max(np.abs(fin)))),
         math.degrees(float(np.sqrt(np.mean(fin**2)))), float(np.sum(dt[sat])),
         math.degrees(float(np.max(np.abs(pitch)))), float(np.sqrt(np.mean(err**2))), reversals, fin_rate,
-        roll_max, yaw_max, drift_max, *(tuple(margins) + (math.nan,) * (9 - len(margins))))
+        roll_max, yaw_max, drift_max,
+        **dict(zip(MARGIN_FIELDS, tuple(margins) + (math.nan,) * (9 - len(margins)))))
