@@ -2,10 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 from ..vehicle import linear
 from . import metrics
@@ -86,7 +89,7 @@ def run_scenario(sc: Scenario, *, record_path: Path | None = None, progress: boo
     try:
         outcome = run_closed_loop(plant, ctrl, sc.command, sc.duration_s, disturbances=sc.disturbance,
                                   reference=reference, initial=initial, envelope=env, start_depth_m=p.start_depth_m,
-                                  progress=bar.update if bar else None)
+                                  progress=bar.update if bar else None, sensing=p.sensing)
     except (ClosedLoopDiverged, RunInterrupted) as e:
         outcome = e
     finally:
@@ -141,7 +144,7 @@ def _batch_key(sc: Scenario):
 
     name = absolute(sc.controller.name, sc.path.parent if sc.path else None)  # one file, one class
     return (name, sc.controller.prefilter, repr(sorted(sc.controller.settings.items())),
-            sc.plant.fin_limit_deg,
+            sc.plant.fin_limit_deg, sc.sensors.is_ideal() and sc.estimator.kind == "none",
             sc.physics_timestep_s, int(round(sc.duration_s / sc.physics_timestep_s)))
 
 
@@ -156,7 +159,7 @@ def _run_batch(scenarios: list[Scenario], record_paths: list, with_margins: bool
             plants, [p.controller for p in parts], [sc.command for sc in scenarios], scenarios[0].duration_s,
             disturbances=[sc.disturbance for sc in scenarios], references=[p.reference for p in parts],
             start_depths_m=[p.start_depth_m for p in parts], initials=[p.initial for p in parts],
-            envelopes=[p.envelope for p in parts])
+            envelopes=[p.envelope for p in parts], sensings=[p.sensing for p in parts])
     finally:
         for p in plants:
             p.close()
@@ -176,6 +179,7 @@ class Prepared:
     initial: dict
     envelope: Envelope
     start_depth_m: float
+    sensing: object = None  # auv_sim.sensing.pipeline.EpisodeSensing, or None: the state itself
 
 
 def _prepare(sc: Scenario) -> Prepared:
@@ -183,7 +187,10 @@ def _prepare(sc: Scenario) -> Prepared:
     r = sc.resolved
     ctrl = r.controller()  # refused before a plant is built
     initial = r.initial
-    return Prepared(r.design_model, ctrl, r.reference, r.plant(), initial, r.envelope, r.start_depth_m)
+    from ..sensing.pipeline import episode_sensing
+
+    return Prepared(r.design_model, ctrl, r.reference, r.plant(), initial, r.envelope, r.start_depth_m,
+                    episode_sensing(sc, r))
 
 
 def _finish(sc: Scenario, model, ctrl, plant, outcome, seconds: float, record_path: Path | None,
@@ -203,9 +210,14 @@ def _finish(sc: Scenario, model, ctrl, plant, outcome, seconds: float, record_pa
     if with_margins:
         from .loop_margins import margin_history, worst, worst_real
 
+        seen = None
+        if "z_est_m" in res.telemetry:
+            from ..sensing.pipeline import ESTIMATED
+
+            seen = np.column_stack([res.telemetry[k] for k in ESTIMATED])
         history = margin_history(ctrl, model, res.telemetry, res["t"], sc.plant.fin_time_constant_s,
                                  signals=res.signals, fin=plant.fin.config, dt_s=sc.physics_timestep_s,
-                                 disturbances=sc.disturbance)
+                                 disturbances=sc.disturbance, seen=seen)
         res.telemetry.update(history)
         gm, up, lo, pm, dm, rho = worst_real(history)
         margins = (gm, pm, dm, up, lo, rho, *worst(history, frozen=True))
@@ -226,6 +238,10 @@ def _finish(sc: Scenario, model, ctrl, plant, outcome, seconds: float, record_pa
                             res.fin_limit_rad, res["theta"], step_time_s=sc.command.step_time_s,
                             step_m=sc.command.final_m, fin_cmd=res["fin_cmd"], roll=res["phi"], yaw=res["psi"],
                             drift=drift_history(res.telemetry), margins=margins)
+        if "z_est_m" in res.telemetry:
+            from ..sensing.pipeline import estimation_metrics
+
+            m = dataclasses.replace(m, **estimation_metrics(res, round(ctrl.period_s / sc.physics_timestep_s)))
     from .requirements import evaluate_run
 
     exp = Experiment(sc, res, m, rec, seconds, error, status, notes=[n for n in [note_of(ctrl)] if n])
