@@ -8,7 +8,15 @@ and K(0) = B°(A_m - A) = -K, B° B_m = K_z (the ideal gains). With V = e^T P e 
 K~_u^2 / beta, the integral law gives dV/dt = -e^T Q e on a matched plant.
 
 law = "paper" keeps the paper's printed form: proportional only (eqs. 20-21 with N = 0), gains alpha,
-beta, no integral term.
+beta, no integral term (variant = "paper": that law on the state regressor, nothing added).
+
+variant = "projected" (the default, issue 17): the deviation regressor x - [0, 0, u_m, 0], no term in
+u_m (no feed-forward, no normaliser), so nothing depends on the depth datum; no normaliser and no
+leak, so the proof above holds as it stands; the Gamma-projection operator (Lavretsky & Wise, Robust
+and Adaptive Control, 2013, ch. 11) keeps K_x - K(0) in the ellipsoid inscribed in the design box
+(controllers/gain_bounds.py) and |k_b| within bias_limit_deg without breaking that proof.
+variant = "bounded" is 0.4.0's default (normalised, leaky, clipped to the box, adapted feed-forward).
+ABLATIONS names the setting that removes each ingredient (scripts/ablations.py).
 
 Actuator hedging (on by default, ``actuator_hedge``): the fin's first-order lag adds relative degree,
 so e no longer obeys the SPR error model and the adaptation drifts (measured: Gamma = 5 diverges
@@ -44,7 +52,7 @@ from .base import (Controller, ControllerBatch, DEFAULT_RATE_HZ, Many, One, Sett
 class MRACSettings:
     rate_hz: float = DEFAULT_RATE_HZ
     fin_limit_deg: float | None = None   # default: the design model's coefficient set
-    law: str = "integral"                # "integral" (Landau, consistent) or "paper" (proportional only)
+    law: str | None = None               # "integral" (Landau, consistent) or "paper" (proportional only); by variant
     alpha: object = 5.0                  # K_x integral gain (scalar, 4 diagonal entries or 4x4)
     beta: float = 5.0                    # K_u integral gain
     alpha_p: object = 0.0                # K_x proportional gain
@@ -53,25 +61,51 @@ class MRACSettings:
     projection: float | None = None      # |K - K(0)| <= projection * max(|K(0)|, 0.01), per entry
     sigma: float | None = None           # sigma-modification (leaks K - K(0)); bounded 0.5, landau 0
     e_mod: float = 0.0                   # e-modification
-    variant: str = "bounded"             # "bounded" (the default remedy) or "landau" (the law before it); see below
+    variant: str = "projected"           # "projected" (default), "bounded" (0.4.0's), "landau", "paper": VARIANTS
     normalise: float | None = None       # normalised law: rates / (1 + normalise |phi|^2); bounded 1, landau 0
     regressor: str | None = None         # "deviation": K_x (x - [0 0 u_m 0]) (bounded); "state": K_x x + K_u u_m (landau)
-    bounds: str | None = None            # "design": K_x kept in the box of controllers/gain_bounds.py (bounded); "none"
+    bounds: str | None = None            # "gamma-projection" (projected: Lavretsky-Wise, onto the ellipsoid in
+                                         # the box of controllers/gain_bounds.py), "design" (bounded: clipped
+                                         # to that box), "none"
+    projection_epsilon: float = 0.1      # gamma-projection acts from |theta| = 1/sqrt(1 + eps) of its bound
     bounds_decay_per_s: float = 0.05     # the decay rate that box keeps for the frozen loop on the design model
-    feedforward: float | None = None     # deviation form: an adapted feed-forward K_u,i u_m within +-feedforward |K_u(0)|
-                                         # (bounded 3: it multiplies the command, so it cannot destabilise the loop)
+    feedforward: float | None = None     # deviation form: an adapted feed-forward K_u,i u_m within
+                                         # +-feedforward |K_u(0)| (bounded 3; projected 0: it adapts on y_e,
+                                         # so it is feedback, and u_m carries the depth datum)
     dead_zone: float = 0.0               # no adaptation while |y_e| <= dead_zone
     saturation: str = "none"             # "none", "freeze" or "hedge"
     actuator_hedge: bool = True          # hedge the modelled fin lag (see module docstring)
     actuator_tau_s: float = 0.1          # that lag (the plant's default, FinConfig)
     bias_gain: float = 0.0               # adaptive bias k_b (0: off)
+    bias_limit_deg: float | None = None  # gamma-projection's bound on |k_b| (default: the fin limit)
     reference: dict = field(default_factory=dict)
 
 
-# What each variant sets where the settings leave it out (docs/controllers.md, "Drift"):
+# What each variant sets where the settings leave it out (docs/controllers.md, "Drift" and "The projected
+# default"): "projected" keeps a Lyapunov proof (no normaliser, no leak, the Gamma-projection) and no
+# term in u_m, so nothing depends on the depth datum; "bounded" is 0.4.0's default; "landau" the law
+# before it; "paper" the paper's printed proportional-only law (eqs. 20-21, N = 0) on "landau".
 VARIANTS = {
-    "bounded": {"regressor": "deviation", "normalise": 1.0, "sigma": 0.5, "bounds": "design", "feedforward": 3.0},
-    "landau": {"regressor": "state", "normalise": 0.0, "sigma": 0.0, "bounds": "none", "feedforward": 0.0},
+    "projected": {"law": "integral", "regressor": "deviation", "normalise": 0.0, "sigma": 0.0,
+                  "bounds": "gamma-projection", "feedforward": 0.0},
+    "bounded": {"law": "integral", "regressor": "deviation", "normalise": 1.0, "sigma": 0.5, "bounds": "design",
+                "feedforward": 3.0},
+    "landau": {"law": "integral", "regressor": "state", "normalise": 0.0, "sigma": 0.0, "bounds": "none",
+               "feedforward": 0.0},
+    "paper": {"law": "paper", "regressor": "state", "normalise": 0.0, "sigma": 0.0, "bounds": "none",
+              "feedforward": 0.0},
+}
+
+# One setting per adaptive ingredient that removes it (scripts/ablations.py; docs/controllers.md,
+# "Ablations"): each entry's settings go over the controller's own.
+ABLATIONS = {
+    "gain-law": {"alpha": 0.0},
+    "bias": {"bias_gain": 0.0},
+    "feed-forward": {"feedforward": 0.0},
+    "hedge": {"actuator_hedge": False, "saturation": "none"},
+    "projection": {"bounds": "none", "projection": None},
+    "normalisation": {"normalise": 0.0},
+    "leak": {"sigma": 0.0, "e_mod": 0.0},
 }
 
 
@@ -85,13 +119,18 @@ def _law_constants(k, ops, box):
     k._ff = st.feedforward if k._deviation else 0.0  # the state form's K_u is bounded by the box instead
     k._ff_bound = ops.value(k._ff * np.abs(k.Ku0))
     k._lim = ops.value(k.fin_limit_rad)
+    k._blim = k._lim if st.bias_limit_deg is None else ops.value(k._lim * 0.0 + math.radians(st.bias_limit_deg))
     k._bx = None
     if st.projection is not None:
         k._bx = st.projection * np.maximum(np.abs(k.Kx0), 0.01)
         k._bx_lo, k._bu = -k._bx, ops.value(st.projection * np.maximum(np.abs(k.Ku0), 0.01))
-    k._box = box
-    if box is not None:  # K_u gets K_x[z]'s width: the ideal K_u is -K_x[z]
+    k._gproj = st.bounds == "gamma-projection"
+    k._box = None if k._gproj else box
+    if k._box is not None:  # K_u gets K_x[z]'s width: the ideal K_u is -K_x[z]
         k._box_lo, k._box_u = -box, ops.value(ops.z(box))
+    if k._gproj:  # the ellipsoid sum (K_x,i / h)^2 <= 1 inside the box h; |k_b| <= fin limit
+        k._w = 1.0 / (box * box)
+        k._eps = st.projection_epsilon
 
 
 def _rates(k, ops, phi, um, y_e):
@@ -115,6 +154,23 @@ def _rates(k, ops, phi, um, y_e):
     return dkx, dku, dkb
 
 
+def _gamma_projection(k, ops, theta, rate, weight, gamma_grad):
+    """Lavretsky & Wise (Robust and Adaptive Control, 2013, ch. 11, the Gamma-projection operator) for
+    the convex f(theta) = ((1 + eps) theta^T W theta - 1) / eps, W = diag(weight): the unprojected
+    rate Gamma y (``rate``) less Gamma grad f grad f^T Gamma y f / (grad f^T Gamma grad f) where
+    f > 0 and the rate points outward. f <= 1 (theta^T W theta <= 1) is kept, and for any ideal
+    theta* with f(theta*) <= 0, (theta - theta*)^T (Gamma^-1 Proj - y) <= 0: the Lyapunov proof
+    of the unprojected law still gives dV/dt <= -e^T Q e. ``gamma_grad``: v -> Gamma v."""
+    eps = k._eps
+    f = ((1.0 + eps) * ops.dot(theta, weight * theta) - 1.0) / eps
+    grad = (2.0 * (1.0 + eps) / eps) * (weight * theta)
+    g_rate = ops.dot(grad, rate)
+    g_grad = gamma_grad(grad)
+    active = (f > 0.0) & (g_rate > 0.0)
+    coef = ops.pick(active, g_rate * f / (ops.dot(grad, g_grad) + 1e-300), 0.0 * f)
+    return rate - ops.sv(coef, g_grad)
+
+
 def _law_step(k, ops, x, u_m):
     """One control period of MRAC for ``k`` (an MRAC, or an MRACBatch with ``ops`` = Many):
     the output error, the adaptation (integral law, projection, clips), the gains, the command,
@@ -131,7 +187,16 @@ def _law_step(k, ops, x, u_m):
         phi, um = x, u_m
     if k._integral and not ops.idle(adapt):
         dkx, dku, dkb = _rates(k, ops, phi, um, y_e)
+        if k._gproj:  # each block (K_x,i; k_b) projected on its own: Gamma is block-diagonal
+            dkx = _gamma_projection(k, ops, k.Kx_i, dkx, k._w, lambda v: ops.mv(k.alpha, v))
+            fb = ((1.0 + k._eps) * k.kb * k.kb / (k._blim * k._blim) - 1.0) / k._eps
+            dkb = ops.pick((fb > 0.0) & (k.kb * dkb > 0.0), dkb * (1.0 - fb), dkb)  # the same operator, 1-D
         kx_i, ku_i, kb = k.Kx_i + T * dkx, k.Ku_i + T * dku, k.kb + T * dkb
+        if k._gproj:  # discrete-time safeguard: an Euler step past the ellipsoid is pulled back onto it
+            r2 = ops.dot(kx_i, k._w * kx_i)
+            kx_i = ops.pick_rows(r2 > 1.0, ops.div(kx_i, ops.sqrt(r2 + 0.0 * r2)), kx_i) if not ops.idle(r2 > 1.0) \
+                else kx_i
+            kb = ops.clip(kb, -k._blim, k._blim)
         if k._ff:
             ku_i = ops.clip(ku_i, -k._ff_bound, k._ff_bound)
         if k._bx is not None:   # projection: |K - K(0)| <= projection max(|K(0)|, 0.01), per entry
@@ -164,6 +229,7 @@ def _law_step(k, ops, x, u_m):
 class MRAC(Controller):
     name = "mrac"
     Settings = MRACSettings
+    ABLATIONS = ABLATIONS  # scripts/ablations.py
 
     def __init__(self, model, settings=None):
         super().__init__(model, settings)
@@ -174,7 +240,8 @@ class MRAC(Controller):
         check_choice(self.name, "law", st.law, ("integral", "paper"))
         check_choice(self.name, "saturation", st.saturation, ("none", "freeze", "hedge"))
         check_choice(self.name, "regressor", st.regressor, ("state", "deviation"))
-        check_choice(self.name, "bounds", st.bounds, ("none", "design"))
+        check_choice(self.name, "bounds", st.bounds, ("none", "design", "gamma-projection"))
+        check_positive(self.name, projection_epsilon=st.projection_epsilon)
         if st.law == "integral":
             check_positive(self.name, beta=st.beta)
         check_nonnegative(self.name, beta_p=st.beta_p, sigma=st.sigma, e_mod=st.e_mod, normalise=st.normalise,
@@ -182,22 +249,24 @@ class MRAC(Controller):
                           dead_zone=st.dead_zone, bias_gain=st.bias_gain)
         if st.projection is not None:
             check_positive(self.name, projection=st.projection)
+        if st.bias_limit_deg is not None:
+            check_positive(self.name, bias_limit_deg=st.bias_limit_deg)
         self.alpha = as_matrix(self.name, "alpha", st.alpha, 4)
         self.alpha_p = as_matrix(self.name, "alpha_p", st.alpha_p, 4)
-        require_positive_definite(self.name, "alpha", self.alpha, semi=st.law == "paper")
+        require_positive_definite(self.name, "alpha", self.alpha, semi=True)  # 0: gains frozen (ABLATIONS)
         require_positive_definite(self.name, "alpha_p", self.alpha_p, semi=True)
         self.loop = ReferenceLoop(self.name, model, reference_settings(self.name, st.reference), st.q,
                                   self.fin_limit_rad, self.period_s, st.actuator_tau_s)
         self.ref, self.P, self.Kx0, self.Ku0 = self.loop.ref, self.loop.P, self.loop.Kx0, self.loop.Ku0
         self.gain_box = None
-        if st.bounds == "design":
+        if st.bounds in ("design", "gamma-projection"):
             check_nonnegative(self.name, bounds_decay_per_s=st.bounds_decay_per_s)
             from .gain_bounds import design_box
 
             try:
                 self.gain_box = design_box(model.A, model.B[:, 0], self.Kx0, st.actuator_tau_s, st.bounds_decay_per_s)
             except ValueError as e:
-                raise SettingsError(f"{self.name}: bounds = \"design\": {e}") from None
+                raise SettingsError(f"{self.name}: bounds = \"{st.bounds}\": {e}") from None
         _law_constants(self, One, self.gain_box)
         self.reset()
 

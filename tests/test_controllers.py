@@ -165,7 +165,7 @@ def test_paper_law_variant_runs_and_differs():
 def test_papers_printed_reference_model_is_available_but_not_followable():
     from auv_sim.experiments.closed_loop import ClosedLoopDiverged
 
-    with pytest.raises(SettingsError, match=r"bounds = \"design\": the loop with the ideal gains K\(0\) does not decay"):
+    with pytest.raises(SettingsError, match=r"bounds = \"gamma-projection\": the loop with the ideal gains K\(0\) does not decay"):
         make_controller("mrac", NOMINAL, {"reference": {"source": "paper-printed"}})  # no box to bound it in
     c = make_controller("mrac", NOMINAL, {"reference": {"source": "paper-printed"}, "variant": "landau"})
     assert c.ref.erzberger_residuals[0] > 400

@@ -50,7 +50,7 @@ def test_margins_are_telemetry_and_metrics():
     assert np.nanmax(pm) - np.nanmin(pm) < 0.01 and np.nanmin(pm) == lqr.metrics.worst_phase_margin_deg
     fpm = lqr.result.telemetry["frozen_phase_margin_deg"]
     assert np.nanmax(fpm) == np.nanmin(fpm) == pytest.approx(lqr.metrics.frozen_phase_margin_deg)
-    mrac = run_scenario(load("mrac-step"))
+    mrac = run_scenario(load("mrac-bounded-step"))  # 0.4.0's mrac-step
     dm = mrac.result.telemetry["delay_margin_s"]
     assert np.nanmax(dm) > np.nanmin(dm) == pytest.approx(mrac.metrics.worst_delay_margin_s)
     assert mrac.metrics.worst_delay_margin_s < 0.02 and mrac.metrics.frozen_delay_margin_s > 0.25
@@ -60,7 +60,7 @@ def test_margins_are_telemetry_and_metrics():
 # -- the real sampled loop (controllers/sampled_loop.py) ------------------------------------------
 
 DESIGN = linear.from_coefficients("prestero-appb")
-MRAC_SHIPPED = {"saturation": "hedge", "bias_gain": 0.2}  # scenarios/mrac-step.toml
+MRAC_SHIPPED = {"variant": "bounded", "saturation": "hedge", "bias_gain": 0.2}  # 0.4.0's: scenarios/mrac-bounded-step.toml
 
 
 def _loop(name, settings=None, depth_m=0.0, delay_steps=0, dt_s=0.01):
@@ -134,7 +134,7 @@ def test_real_margins_differ_from_frozen_through_the_adaptive_terms():
     0 m hold under 0.02 s (at 3 m the normaliser's u_m^2 slows it tenfold), and the adapted
     feed-forward alone (beta = 5, no bias) the upper gain margin at 3 m under 1.3, while the
     frozen-gain figures, which leave both out, do not move."""
-    inert = {"saturation": "hedge", "alpha": 1e-9, "beta": 1e-9, "bias_gain": 0.0}
+    inert = {"variant": "bounded", "saturation": "hedge", "alpha": 1e-9, "beta": 1e-9, "bias_gain": 0.0}
     frozen = margins(DESIGN.A, DESIGN.B[:, 0], make_controller("mrac", DESIGN, inert).Kx0, 0.0, 0.1)
 
     def real(settings, depth_m=3.0):

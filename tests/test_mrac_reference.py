@@ -24,12 +24,17 @@ DESIGN = linear.from_coefficients("prestero-table-9.3")
 PLANT = linear.from_coefficients("prestero-table-9.3", scale={"hydrodynamic": 1.3})
 TOL = 1e-12
 
+B = {"variant": "bounded"}
 CASES = {
-    "bounded (default)": {},
-    "bounded, bias, hedge": {"bias_gain": 0.5, "saturation": "hedge"},
-    "bounded, projection, e-mod": {"projection": 0.3, "e_mod": 0.5},
-    "bounded, paper law": {"law": "paper", "alpha": 0.5, "beta": 0.5},
-    "bounded, freeze at 3 deg": {"saturation": "freeze", "fin_limit_deg": 3.0},
+    "projected (default)": {},
+    "projected, bias, hedge": {"bias_gain": 0.5, "saturation": "hedge", "bias_limit_deg": 2.0},
+    "projected, epsilon 0.5, slow": {"projection_epsilon": 0.5, "alpha": 0.5, "bias_gain": 0.1},
+    "bounded": B,
+    "bounded, bias, hedge": {**B, "bias_gain": 0.5, "saturation": "hedge"},
+    "bounded, projection, e-mod": {**B, "projection": 0.3, "e_mod": 0.5},
+    "bounded, paper law": {**B, "law": "paper", "alpha": 0.5, "beta": 0.5},
+    "bounded, freeze at 3 deg": {**B, "saturation": "freeze", "fin_limit_deg": 3.0},
+    "paper": {"variant": "paper", "alpha": 0.5, "beta": 0.5, "actuator_hedge": False},
     "landau": {"variant": "landau", "bias_gain": 0.2, "saturation": "hedge"},
     # The proportional terms (law = "paper" is proportional only) with the lag hedge amplify rounding:
     # u moves x_m through the hedge within the sample, and a 1e-15 change of one measurement grows
@@ -39,7 +44,8 @@ CASES = {
                                          "actuator_hedge": False},
     "landau, normalised, box, dead zone": {"variant": "landau", "normalise": 1.0, "bounds": "design",
                                            "sigma": 0.2, "dead_zone": 0.002},
-    "no lag hedge": {"actuator_hedge": False, "bias_gain": 0.2},
+    "no lag hedge": {**B, "actuator_hedge": False, "bias_gain": 0.2},
+    "projected, no lag hedge": {"actuator_hedge": False, "bias_gain": 0.2, "alpha": 0.5},
 }
 
 
@@ -56,8 +62,22 @@ class Reference:
         self.kx0, self.ku0 = [float(v) for v in c.Kx0], float(c.Ku0)
         self.box = None if c.gain_box is None else [float(v) for v in c.gain_box]
         self.model = ReferenceModel(c.ref.Am, c.ref.Bm[:, 0], c.model.B[:, 0], self.T, st.actuator_tau_s)
+        self.blim = self.lim if st.bias_limit_deg is None else st.bias_limit_deg * np.pi / 180.0
         self.saturated = False
         self.kxi, self.kui, self.kb = [0.0] * 4, 0.0, 0.0
+
+    def project(self, theta, rate, w, gamma):
+        """Proj(theta, rate) for f = ((1 + eps) sum w theta^2 - 1) / eps: rate - Gamma g g^T rate f /
+        (g^T Gamma g), g = grad f, where f > 0 and g^T rate > 0; else rate."""
+        eps = self.st.projection_epsilon
+        f = ((1.0 + eps) * sum(w[i] * theta[i] ** 2 for i in range(len(theta))) - 1.0) / eps
+        g = [2.0 * (1.0 + eps) / eps * w[i] * theta[i] for i in range(len(theta))]
+        g_rate = sum(g[i] * rate[i] for i in range(len(g)))
+        if not (f > 0.0 and g_rate > 0.0):
+            return rate
+        gg = mv(gamma, g)
+        den = sum(g[i] * gg[i] for i in range(len(g)))
+        return [rate[i] - gg[i] * g_rate * f / den for i in range(len(rate))]
 
     def step(self, x, um):
         st, T, lim = self.st, self.T, self.lim
@@ -83,6 +103,9 @@ class Reference:
             dku -= leak * self.kui
             if not deviation:                         # the bounded law keeps its bias
                 dkb -= leak * self.kb
+            if st.bounds == "gamma-projection":       # Lavretsky & Wise's operator, per block
+                dkx = self.project(self.kxi, dkx, [1.0 / (h * h) for h in self.box], self.alpha)
+                dkb = self.project([self.kb], [dkb], [1.0 / self.blim ** 2], [[st.bias_gain]])[0]
             self.kxi = [self.kxi[i] + T * dkx[i] for i in range(4)]
             self.kui += T * dku
             self.kb += T * dkb
@@ -95,7 +118,12 @@ class Reference:
                     bu = st.projection * max(abs(self.ku0), 0.01)
                     self.kui = clip(self.kui, -bu, bu)
                 self.kb = clip(self.kb, -lim, lim)
-            if self.box is not None:                  # the design's box; K_u gets K_x[z]'s width
+            if st.bounds == "gamma-projection":       # an Euler step past the ellipsoid: back onto it
+                r2 = sum(self.kxi[i] ** 2 / self.box[i] ** 2 for i in range(4))
+                if r2 > 1.0:
+                    self.kxi = [v / r2 ** 0.5 for v in self.kxi]
+                self.kb = clip(self.kb, -self.blim, self.blim)
+            elif self.box is not None:                # the design's box; K_u gets K_x[z]'s width
                 self.kxi = [clip(self.kxi[i], -self.box[i], self.box[i]) for i in range(4)]
                 if not deviation:
                     self.kui = clip(self.kui, -self.box[2], self.box[2])
