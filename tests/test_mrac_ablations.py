@@ -196,3 +196,29 @@ def _hold_of(settings, depth_m):
     model = design_model(load("mrac-step"))
     ctrl = make_controller("mrac", model, settings)
     return hold_margins(ctrl, model, depth_m, fin=FinConfig(limit_rad=model.fin_limit_rad), dt_s=0.01)[0]
+
+
+def _projected_sine_hold(off):
+    from auv_sim.experiments.experiment import run_scenario
+    from auv_sim.experiments.scenario import Replace, load
+
+    sc = load("mrac-step")
+    if off:
+        sc = sc.with_changes(controller={"settings": off})
+    sc = sc.with_changes(scenario={"duration_s": 60.0}, command=Replace({"kind": "step", "size_m": 0.0, "time_s": 0.0}),
+                         disturbance={"sine_amplitude_deg": 3.5, "sine_frequency_rad_s": 0.4, "sine_where": "fin"})
+    return run_scenario(sc, with_margins=False).metrics.rms_cmd_error_m
+
+
+def test_projected_default_sinusoid_owes_to_bias_and_gain_law_and_its_margin_to_the_hedge():
+    """mrac-step, the paper's sinusoid at a 0 m hold on the nonlinear plant, 60 s: RMS error 0.21 m;
+    0.38 m without the bias, 0.25 m without the gain law. At rest the lag hedge keeps 0.121 s of
+    real delay margin; without it 0.060 s."""
+    from auv_sim.experiments.scenario import load
+
+    default, no_bias = _projected_sine_hold(None), _projected_sine_hold(ABLATIONS["bias"])
+    no_law = _projected_sine_hold(ABLATIONS["gain-law"])
+    print(f"RMS error: default {default:.4f}, no bias {no_bias:.4f}, no gain law {no_law:.4f} m")
+    assert default < 0.7 * no_bias and default < 0.95 * no_law
+    settings = dict(load("mrac-step").controller.settings)
+    assert _hold_of(settings, 0.0).delay_s >= 0.1 > _hold_of({**settings, **ABLATIONS["hedge"]}, 0.0).delay_s
