@@ -10,7 +10,10 @@ Checked by hand when this test was written: with the integral law's sign flipped
 (dK_x/dt = +y_e alpha phi) every case with an integral law fails (by 0.02 to 1.8); with the
 proportional terms' sign flipped, the three cases that have them (law = "paper" twice, alpha_p)
 fail (by 0.7 to 2.3). The scalar MRAC from before the law was merged fails "bounded, paper law"
-by 0.19: its deviation form skipped the paper term unless alpha_p was nonzero."""
+by 0.19: its deviation form skipped the paper term unless alpha_p was nonzero. With the
+Gamma-projection's correction added instead of subtracted in the reference, the four "projected"
+cases fail (by 7e-4 to 0.10; the default case in its batch, whose x0.8 and x1.2 designs reach the
+ellipsoid's boundary layer)."""
 
 import numpy as np
 import pytest
