@@ -18,8 +18,8 @@ import argparse
 import math
 from concurrent.futures import ProcessPoolExecutor
 
-SCENARIOS = {"mrac": "mrac-step", "nn-mrac": "nn-mrac-step", "nn-mrac-offline": "nn-mrac-offline-step",
-             "pid": "pid-step", "lqr": "lqr-step"}
+SCENARIOS = {"mrac": "mrac-step", "mrac-bounded": "mrac-bounded-step", "nn-mrac": "nn-mrac-step",
+             "nn-mrac-offline": "nn-mrac-offline-step", "pid": "pid-step", "lqr": "lqr-step"}
 DEFAULT = ["mrac", "nn-mrac", "pid", "lqr"]
 
 
