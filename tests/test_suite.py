@@ -245,7 +245,9 @@ for _task in TASKS:
     globals()[f"TestDmEnvConformance_{_task}"] = _conformance_case(_task)
 
 
-MRAC_STEP = (Path(scenario_module.__file__).parent / "scenarios" / "mrac-step.toml").read_text()
+# 0.4.0's mrac-step (its trajectories set the envelope cases below: it pitches to 24.9 deg; the
+# projected default's 19.5 deg stays inside 20 deg)
+MRAC_STEP = (Path(scenario_module.__file__).parent / "scenarios" / "mrac-bounded-step.toml").read_text()
 
 
 @pytest.mark.parametrize("envelope, command, status", [
@@ -271,7 +273,7 @@ def test_a_scenarios_envelope_ends_the_episode_where_auv_sim_run_ends_it(tmp_pat
     exp = run_scenario(sc)
     assert exp.status == status
     env = remus.make(remus.DepthTask, sc, sc.duration_s)
-    policy = suite.controller_policy(env, "mrac")
+    policy = suite.controller_policy(env, "mrac", sc.controller.settings)
     ts, steps = env.reset(), 0
     while not ts.last():
         ts = env.step(policy(ts))
