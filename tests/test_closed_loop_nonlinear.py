@@ -110,12 +110,13 @@ def test_projected_mrac_default_holds_its_measured_figures():
     bound (it misses the design bounds above: docs/controllers.md, "What is left"), each padded by
     about 20 % so that a further regression fails: nominal step 29.6 s / 31.5 % (bound 36 s / 38 %);
     the sinusoid over 120 s, late error 0.50 m against 0.60 m with the adaptation removed (bound
-    0.9 x); +30 % stays within its envelope with 32.5 % overshoot (bound 39 %)."""
+    0.9 x); +30 % (at constant thrust, as the study poses it) stays within its envelope with 32.5 % overshoot
+    (bound 39 %)."""
     sc = S.load("mrac-step")
     m = run_scenario(sc).metrics
     print(f"projected: settle {m.settling_time_s:.2f} s, overshoot {m.overshoot_pct:.2f} %")
     assert m.settling_time_s <= 36.0 and m.overshoot_pct <= 38.0
-    plus30 = run_scenario(sc.with_changes(plant={"scale": {"hydrodynamic": 1.3}}))
+    plus30 = run_scenario(sc.with_changes(plant={"scale": {"hydrodynamic": 1.3}, "thrust": "constant"}))
     assert plus30.status == "ok" and plus30.metrics.overshoot_pct <= 39.0
     sine = sc.with_changes(disturbance=SINE, scenario={"duration_s": 120.0})
     adaptive = run_scenario(sine)

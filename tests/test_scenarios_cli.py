@@ -111,7 +111,7 @@ def test_command_signals():
 
 def test_pitch_moment_disturbance_acts_like_the_stern_plane():
     """The 'pitch-moment' entry applies M_ds * d(t): the pitch response has the sign of the fin entry's."""
-    base = S.load("mrac-sine-linear").with_changes(controller={"name": "pid", "settings": {}},
+    base = S.load("mrac-sine-linear").with_changes(controller={"name": "pid", "settings": S.Replace()},
                                                    command={"size_m": 0.001})
     runs = {w: run_scenario(base.with_changes(disturbance={"sine_where": w})).result for w in ("fin", "pitch-moment")}
     a, b = runs["fin"]["theta"], runs["pitch-moment"]["theta"]
