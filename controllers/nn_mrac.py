@@ -15,10 +15,14 @@ dw/dt = -Gamma h y_e, y_e = B^T P e, makes V = 1/2 e^T P e + 1/2 w~^T Gamma^-1 w
 non-increasing up to the approximation error (tests/test_controllers.py pins the sign).
 mode: "offline" (trained weights, no online law), "online" (output layer from zero, seeded random
 hidden layer, online law), "both" (trained weights, then the online law; default).
+variant: "robust" (default: weights trained on richer commands with a penalty on the network's value
+and slope at rest, and a small Gamma, so that the real loop keeps 0.1 s of delay margin at every
+hold) or "paper" (the +2 m-step weights and Gamma = 1: unstable at a 0 m hold); VARIANTS.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 from dataclasses import dataclass, field
@@ -36,10 +40,11 @@ FEATURE_SCALES = np.array([2.0, 0.5, 2.0, 0.3, 0.2, 0.3])
 INPUTS = {"paper": 3, "paper+state": 6}
 
 
-def weights_path(model) -> Path:
-    """Default weights file for a design model: one per coefficient set."""
+def weights_path(model, variant: str = "robust") -> Path:
+    """Default weights file for a design model and variant: one per coefficient set,
+    nn_mrac-<set>.npz (robust) or nn_mrac-paper-<set>.npz (paper)."""
     name = model.coefficients.name if model.coefficients is not None else "custom"
-    return WEIGHTS_DIR / f"nn_mrac-{name}.npz"
+    return WEIGHTS_DIR / f"nn_mrac-{'paper-' if variant == 'paper' else ''}{name}.npz"
 
 
 _SCALES = {n: FEATURE_SCALES[:n].copy() for n in (3, 6)}
@@ -112,10 +117,12 @@ class NNMRACSettings:
     mode: str = "both"            # "offline", "online" or "both"
     inputs: str = "paper"         # "paper" ([z, z_m - z, u_m]) or "paper+state"
     hidden: int = 10              # hidden units (used when no weights file is loaded: mode "online")
-    weights: str | None = None    # path to a .npz file; default controllers/weights/nn_mrac-<set>.npz
-    gamma: float = 1.0            # online adaptation gain Gamma (scalar x identity)
+    weights: str | None = None    # path to a .npz file, or "robust" / "paper" (that variant's shipped file);
+                                  # default the variant's: controllers/weights/nn_mrac[-paper]-<set>.npz
+    variant: str = "robust"       # "robust" (default) or "paper" (the law and weights before issue 17); see VARIANTS
+    gamma: float | None = None    # online adaptation gain Gamma (scalar x identity); None: the variant's
     q: object = 1.0               # Q of P A_m + A_m^T P = -Q
-    projection: float | None = 0.5   # bound on |w - w(0)| (2-norm) of the output layer (None: off)
+    projection: float | None = -1.0  # bound on |w - w(0)| (2-norm) of the output layer (None: off; -1: the variant's)
     normalise: float = 1.0        # normalised online law: dw/dt / (1 + normalise |h|^2) (0: eq. 26 as printed)
     saturation: str = "none"      # "none", "freeze" (no online adaptation while the fin saturates;
                                   # measured to lock up with trained weights on the nonlinear plant)
@@ -126,13 +133,38 @@ class NNMRACSettings:
     reference: dict = field(default_factory=dict)
 
 
+PROJECTION_UNSET = -1.0  # the projection setting's "not given" (None already means off)
+# What each variant sets where the settings leave it out (docs/controllers.md, NN-MRAC, "The rest point"):
+# "paper" is the network trained on +2 m steps alone with Gamma = 1 (unstable at a 0 m hold, 1-8 ms of
+# delay margin elsewhere); "robust" is the network trained on richer commands with a penalty on its
+# value and slope at rest, and Gamma small enough to keep the real loop's delay margin above 0.1 s.
+VARIANTS = {
+    "robust": {"gamma": 0.02, "projection": 0.05},
+    "paper": {"gamma": 1.0, "projection": 0.5},
+}
+
+
 class NNMRAC(Controller):
     name = "nn-mrac"
     Settings = NNMRACSettings
+    # One setting per ingredient, each removing it (scripts/ablations.py; tests/test_nn_mrac_ablations.py).
+    ABLATIONS = {
+        "no network": {"mode": "online"},               # the offline-trained network replaced by a seeded, untrained one
+        "no online law": {"mode": "offline"},           # the trained network alone, w fixed
+        "no projection": {"projection": None},          # |w - w(0)| unbounded
+        "no normalisation": {"normalise": 0.0},         # eq. 26 as printed
+        "no saturation hedge": {"saturation": "none"},  # the reference model not hedged by the fin's saturation
+        "no lag hedge": {"actuator_hedge": False},      # the reference model not hedged by the fin's lag
+        "paper network": {"variant": "robust", "weights": "paper"},  # the paper's weights (no rest penalty) under the robust law
+    }
 
     def __init__(self, model, settings=None):
         super().__init__(model, settings)
         st = self.settings
+        check_choice(self.name, "variant", st.variant, tuple(VARIANTS))
+        unset = {k: (None if k != "projection" else PROJECTION_UNSET) for k in VARIANTS[st.variant]}
+        chosen = {k: (v if getattr(st, k) == unset[k] else getattr(st, k)) for k, v in VARIANTS[st.variant].items()}
+        self.settings = st = dataclasses.replace(st, **chosen)
         check_choice(self.name, "mode", st.mode, ("offline", "online", "both"))
         check_choice(self.name, "inputs", st.inputs, tuple(INPUTS))
         check_choice(self.name, "saturation", st.saturation, ("none", "freeze", "hedge"))
@@ -151,8 +183,9 @@ class NNMRAC(Controller):
             self.w0 = np.zeros(st.hidden + 1)
             self.training = None
         else:
-            self.W1, self.b1, self.w0, self.training = load_weights(
-                Path(st.weights) if st.weights else weights_path(model), model, st.inputs, self.name)
+            path = (weights_path(model, st.weights) if st.weights in ("paper", "robust") else Path(st.weights)) \
+                if st.weights else weights_path(model, st.variant)
+            self.W1, self.b1, self.w0, self.training = load_weights(path, model, st.inputs, self.name)
         self.online = st.mode in ("online", "both")
         self.tanh_b1 = np.tanh(self.b1)  # the centring term, constant
         _law_constants(self)

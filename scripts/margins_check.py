@@ -19,6 +19,7 @@ import math
 from concurrent.futures import ProcessPoolExecutor
 
 SCENARIOS = {"mrac": "mrac-step", "nn-mrac": "nn-mrac-step", "nn-mrac-offline": "nn-mrac-offline-step",
+             "nn-mrac-paper": "nn-mrac-paper-step",
              "pid": "pid-step", "lqr": "lqr-step"}
 DEFAULT = ["mrac", "nn-mrac", "pid", "lqr"]
 

@@ -86,7 +86,8 @@ def test_lqr_linearisation_is_the_analytic_sampled_loop():
 
 
 @pytest.mark.parametrize("name,settings,depth", [("lqr", None, 0.0), ("pid", None, 0.0),
-                                                 ("mrac", MRAC_SHIPPED, 3.0), ("nn-mrac", {"saturation": "hedge"}, 3.0)])
+                                                 ("mrac", MRAC_SHIPPED, 3.0),
+                                                 ("nn-mrac", {"saturation": "hedge", "variant": "paper"}, 3.0)])
 def test_real_loop_margins_match_python_control(name, settings, depth):
     """The discrete L(z) of the linearised loop, the same matrices given to python-control: its
     frequency response (its own, on 20 000 frequencies up to pi / T) gives the same gain crossover,
@@ -150,12 +151,12 @@ def test_real_margins_differ_from_frozen_through_the_adaptive_terms():
 def test_issue_figures_at_rest():
     """The issue's rest points, reproduced on the design model: MRAC (shipped settings) 0.012 s of
     delay margin at a 0 m hold; NN-MRAC unstable at rest, spectral radius 1.0011 (1.0086 for the
-    offline network alone), whose margins are therefore none (0 s)."""
+    offline network alone), whose margins are therefore none (0 s): the paper variant."""
     mrac, _ = hold_margins(make_controller("mrac", DESIGN, MRAC_SHIPPED), DESIGN, 0.0)
     assert mrac.delay_s == pytest.approx(0.0122, abs=5e-4)
-    nn, _ = hold_margins(make_controller("nn-mrac", DESIGN, {"saturation": "hedge"}), DESIGN, 0.0)
+    nn, _ = hold_margins(make_controller("nn-mrac", DESIGN, {"saturation": "hedge", "variant": "paper"}), DESIGN, 0.0)
     assert nn.spectral_radius == pytest.approx(1.0011, abs=1e-4) and nn.delay_s == 0.0
-    off, _ = hold_margins(make_controller("nn-mrac", DESIGN, {"mode": "offline"}), DESIGN, 0.0)
+    off, _ = hold_margins(make_controller("nn-mrac", DESIGN, {"mode": "offline", "variant": "paper"}), DESIGN, 0.0)
     assert off.spectral_radius == pytest.approx(1.0086, abs=1e-4)
 
 

@@ -20,7 +20,7 @@ Checked by hand when this test was written: with the online law's sign flipped i
 case and the reference-loop tests still pass); with the saturation hedge's sign flipped, the two
 cases whose fin saturates under that hedge and the two reference-loop tests with it fail; with the
 lag hedge's sign flipped, every case with the lag hedge (by 1.3 to 21) and the two reference-loop
-tests with it fail. The trained weights hold an output weight of -2464 against a hidden unit that
+tests with it fail. The paper variant's trained weights hold an output weight of -2464 against a hidden unit that
 is nearly constant, so where the vehicle pitches far (trained weights, freeze at 4 deg: 54 deg)
 u_nn is a difference of large terms and the absolute 1e-12 no longer holds (1.5e-9 measured, 1e-15
 of those terms); that case runs at 6 deg, and freeze at 4 deg runs with the online mode's weights."""
@@ -41,18 +41,22 @@ PLANT = linear.from_coefficients("prestero-table-9.3", scale={"hydrodynamic": 1.
 TOL = 1e-12
 SCALES = [2.0, 0.5, 2.0, 0.3, 0.2, 0.3]  # z, z_m - z, u_m, w, q, theta (nn_mrac.FEATURE_SCALES)
 
+P = {"variant": "paper"}  # the paper variant: its trained weights, Gamma = 1, projection 0.5
 CASES = {
-    "both (default)": {},
-    "both, hedge": {"saturation": "hedge"},
-    "both, hedge at 5 deg": {"saturation": "hedge", "fin_limit_deg": 5.0},
-    "both, freeze at 6 deg": {"saturation": "freeze", "fin_limit_deg": 6.0},
+    "robust (default)": {},
+    "robust, hedge at 5 deg": {"saturation": "hedge", "fin_limit_deg": 5.0},
+    "both, paper": {**P},
+    "both, hedge": {**P, "saturation": "hedge"},
+    "both, hedge at 5 deg": {**P, "saturation": "hedge", "fin_limit_deg": 5.0},
+    "both, freeze at 6 deg": {**P, "saturation": "freeze", "fin_limit_deg": 6.0},
     "online, freeze at 4 deg": {"mode": "online", "gamma": 5.0, "saturation": "freeze", "fin_limit_deg": 4.0},
     "online": {"mode": "online", "gamma": 5.0},
     "online, paper+state, projection 0.05": {"mode": "online", "inputs": "paper+state", "gamma": 5.0,
                                              "projection": 0.05, "hidden": 6, "seed": 3},
     "eq. 26 as printed": {"mode": "online", "normalise": 0.0, "projection": None, "gamma": 0.5},
-    "offline": {"mode": "offline"},
-    "no lag hedge, hedge at 5 deg": {"actuator_hedge": False, "saturation": "hedge", "fin_limit_deg": 5.0},
+    "offline": {**P, "mode": "offline"},
+    "offline, robust weights": {"mode": "offline"},
+    "no lag hedge, hedge at 5 deg": {**P, "actuator_hedge": False, "saturation": "hedge", "fin_limit_deg": 5.0},
 }
 
 

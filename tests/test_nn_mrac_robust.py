@@ -1,0 +1,119 @@
+"""NN-MRAC's robust variant (issue 17): its real loop stable with 0.1 s of delay margin at every hold,
+its weights as their record says, its held-out missions, and the ablations of each ingredient
+(docs/controllers.md, NN-MRAC, "The rest point" and "Ablations")."""
+
+import json
+
+import numpy as np
+import pytest
+
+from auv_sim.controllers import make_controller
+from auv_sim.controllers.nn_mrac import NNMRAC, weights_path
+from auv_sim.controllers.sampled_loop import hold_margins
+from auv_sim.experiments.missions import MISSIONS, run_mission
+from auv_sim.vehicle.linear import from_coefficients
+
+DESIGNS = ("prestero-appb", "prestero-table-9.3")
+HOLDS = (0.0, 1.0, 3.0, 10.0)
+SHIPPED = {"saturation": "hedge"}  # scenarios/nn-mrac-step.toml
+
+
+def test_robust_rest_is_stable_with_a_tenth_of_a_second_of_delay_margin():
+    """The real sampled loop (every controller state) at each hold, on the nonlinear plant's design
+    (prestero-appb): stable, >= 0.1 s of delay margin (measured 0.21-0.25 s). The paper variant
+    keeps less than 0.02 s at every hold (unstable at 0 m: tests/test_margins.py). On the linear
+    plant's design (Table 9.3) the robust variant does not hold this at 1 and 10 m (docs)."""
+    design = "prestero-appb"
+    model = from_coefficients(design)
+    for hold in HOLDS:
+        m, hp = hold_margins(make_controller("nn-mrac", model, SHIPPED), model, hold)
+        assert hp.residual < 1e-9, (design, hold, hp.residual)
+        assert m.spectral_radius < 1.0 and m.delay_s >= 0.1, (design, hold, m)
+        paper, _ = hold_margins(make_controller("nn-mrac", model, {**SHIPPED, "variant": "paper"}), model, hold)
+        assert paper.delay_s < 0.02, (design, hold, paper)
+
+
+def _meta(path):
+    with np.load(path, allow_pickle=False) as blob:
+        return json.loads(str(blob["meta_json"]))
+
+
+@pytest.mark.parametrize("design", DESIGNS)
+def test_shipped_robust_weights_record_the_rich_commands(design):
+    """The robust weights were trained on ramps, both directions and 5 m moves, with the rest penalty."""
+    meta = _meta(weights_path(from_coefficients(design)))
+    rec = meta["training"]
+    assert {"ramp:+0.1", "ramp:-0.1", "move:+5:0.2", "move:-5:0.2", "step:+2", "step:-2"} <= set(rec["commands"])
+    assert rec["rest_penalty"] > 0 and rec["seed"] == 0 and meta["iterations"] == rec["iterations"]
+    assert meta["loss_final"] < meta["loss_initial"]
+
+
+@pytest.mark.parametrize("variant", ["robust", "paper"])
+@pytest.mark.parametrize("design", DESIGNS)
+def test_shipped_weights_match_their_record(design, variant):
+    """A cheap check (seconds, against minutes of training): the training data rebuilt from the
+    recorded settings give the recorded loss at zero weights, and the shipped (float32) weights the
+    recorded final loss and tracking error. Retraining with scripts/train_nn_mrac.py --variant
+    VARIANT --out DIR reproduces the files (seeded)."""
+    pytest.importorskip("torch", reason="the check rebuilds the training data in torch (the nn extra)")
+    from auv_sim.controllers.nn_training import recheck
+
+    got = recheck(weights_path(from_coefficients(design), variant))
+    assert got["loss_initial"][1] == pytest.approx(got["loss_initial"][0], rel=1e-9)
+    assert got["loss_final"][1] == pytest.approx(got["loss_final"][0], rel=1e-5)
+    assert got["rms_tracking_error_m"][1] == pytest.approx(got["rms_tracking_error_m"][0], rel=1e-5)
+
+
+# the CI's short versions of the 300 s missions (scripts/nn_mrac_missions.py runs them in full)
+SHORT_S = {"steps": 100.0, "ramp-down": 80.0, "ramp-up": 80.0, "sine": 60.0}
+
+
+@pytest.mark.parametrize("mission", sorted(MISSIONS))
+def test_robust_nn_mrac_short_missions_on_the_nonlinear_plant(mission):
+    """In the envelope, under the chatter rule, not saturated after the first 60 s (or half the run)."""
+    r = run_mission("nn-mrac-step", mission, SHORT_S[mission])
+    assert r.ok, r
+
+
+# --- ablations: each documented benefit vanishes with its ingredient (docs/controllers.md, NN-MRAC) ---
+
+def _sine_hold_error(settings):
+    """Depth error (m) over the last 10 s of 120 s of the paper's sinusoid, nonlinear plant."""
+    r = run_mission("nn-mrac-step", "sine", 120.0, settings)
+    assert r.status == "ok", r
+    return r.hold_error_m
+
+
+def _hold(settings, hold_m):
+    model = from_coefficients("prestero-appb")
+    return hold_margins(make_controller("nn-mrac", model, {**SHIPPED, **settings}), model, hold_m)[0]
+
+
+def test_every_ablation_is_a_valid_setting():
+    model = from_coefficients("prestero-appb")
+    assert set(NNMRAC.ABLATIONS) >= {"no network", "no online law", "no projection", "no normalisation",
+                                     "no saturation hedge", "no lag hedge", "paper network"}
+    for name, settings in NNMRAC.ABLATIONS.items():
+        make_controller("nn-mrac", model, settings)
+
+
+def test_network_online_law_and_projection_each_reject_the_sinusoid():
+    """Measured 0.27 m with all three; 0.81 without the trained network, 0.78 without the online law,
+    1.12 (and a saturated fin) without the projection."""
+    full = _sine_hold_error({})
+    assert full < 0.4
+    for name in ("no network", "no online law", "no projection"):
+        assert _sine_hold_error(NNMRAC.ABLATIONS[name]) > 1.8 * full, name
+
+
+def test_rest_penalty_and_normalisation_keep_the_margin():
+    """The paper's weights (no rest penalty) under the robust law: unstable at every hold. Without
+    the normaliser: 0.008 s of delay margin at 10 m, against 0.218 s."""
+    assert _hold(NNMRAC.ABLATIONS["paper network"], 0.0).spectral_radius > 1.0
+    assert _hold({}, 10.0).delay_s > 0.2
+    assert _hold(NNMRAC.ABLATIONS["no normalisation"], 10.0).delay_s < 0.02
+
+
+def test_lag_hedge_adds_delay_margin():
+    """0.218 s of delay margin at a 3 m hold with the lag hedge, 0.176 s without."""
+    assert _hold({}, 3.0).delay_s > _hold(NNMRAC.ABLATIONS["no lag hedge"], 3.0).delay_s + 0.03
