@@ -73,7 +73,7 @@ class TrainingConfig:
     horizon_s: float = 30.0
     hold_s: float = 2.0      # command 0 first (as in the scenarios, which step at t = 10 s)
     regularisation: float = 0.01
-    rest_penalty: float = 100.0   # weight on u_nn (rad) and du_nn/d(z, z_m - z, u_m) (rad/m) at the rest holds (0: off)
+    rest_penalty: float = 1e4     # weight on u_nn (rad) and du_nn/d(z, z_m - z, u_m) (rad/m) at the rest holds (0: off)
     rest_holds_m: tuple = REST_HOLDS_M
     saturation_hedge: bool = True  # hedge the saturation in the simulated reference model, as the scenarios do
     iterations: int = 12

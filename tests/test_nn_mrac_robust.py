@@ -46,6 +46,10 @@ def test_shipped_robust_weights_record_the_rich_commands(design):
     assert {"ramp:+0.1", "ramp:-0.1", "move:+5:0.2", "move:-5:0.2", "step:+2", "step:-2"} <= set(rec["commands"])
     assert rec["rest_penalty"] > 0 and rec["seed"] == 0 and meta["iterations"] == rec["iterations"]
     assert meta["loss_final"] < meta["loss_initial"]
+    pytest.importorskip("torch", reason="TrainingConfig lives with the training (the nn extra)")
+    from auv_sim.controllers.nn_training import TrainingConfig
+
+    assert TrainingConfig(design=design).record() == rec  # the script's defaults retrain these files
 
 
 @pytest.mark.parametrize("variant", ["robust", "paper"])
