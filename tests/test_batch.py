@@ -76,11 +76,11 @@ def test_a_batch_agrees_with_the_one_at_a_time_loop(name, duration_s, tol):
 
 
 def test_a_departure_in_a_batch_ends_that_episode_alone():
-    """nn-mrac-offline-step leaves its envelope (pitch past 60 deg) at a time that depends on the
+    """nn-mrac-paper-offline-step leaves its envelope (pitch past 60 deg) at a time that depends on the
     plant: each batch member stops at its own time with the status, message and partial record it
     gets alone (one at a time: status, message and length; a batch of one: every value), and the
     members that stay in are not disturbed."""
-    scs = episodes("nn-mrac-offline-step", 40.0, scales=(0.7, 1.0, 1.3))
+    scs = episodes("nn-mrac-paper-offline-step", 40.0, scales=(0.7, 1.0, 1.3))
     batch = run_scenarios(scs)
     assert "left-envelope" in [e.status for e in batch]
     for sc, b in zip(scs, batch):

@@ -16,7 +16,9 @@ from auv_sim.experiments.experiment import run_scenario
 
 SETTLE_FACTOR, SETTLE_PAD_S, OVERSHOOT_PAD_PCT = 2.0, 2.0, 10.0
 SINE_FACTOR, SINE_PAD_M = 1.5, 0.05
-CONTROLLERS = ["mrac", "nn-mrac", "pid", "lqr"]
+# NN-MRAC by its paper variant: the robust default (docs/controllers.md, NN-MRAC, "The rest point") keeps
+# its real delay margin and gives these up (nominal step 44 % overshoot, not settled in 40 s)
+CONTROLLERS = ["mrac", "nn-mrac-paper", "pid", "lqr"]
 SINE = {"sine_amplitude_deg": 3.5, "sine_frequency_rad_s": 0.4, "sine_where": "fin"}
 
 
@@ -81,7 +83,7 @@ def test_published_buoyancy_leaves_no_rise_authority():
 
 @pytest.mark.parametrize("name, frozen", [
     ("mrac", {"alpha": 1e-12, "beta": 1e-12, "bias_gain": 0.0, "feedforward": 0.0}),
-    ("nn-mrac", {"gamma": 1e-12}),
+    ("nn-mrac-paper", {"gamma": 1e-12}),
 ])
 def test_adaptation_rejects_the_sinusoid_where_frozen_gains_do_not(name, frozen):
     """The paper's sinusoid on the nonlinear plant for 120 s: the adaptive controller's late error

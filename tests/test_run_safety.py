@@ -95,12 +95,12 @@ def test_a_foreign_passive_callback_is_detected():
 
 
 def test_a_run_that_leaves_its_envelope_fails(tmp_path, capsys):
-    """nn-mrac-offline-step climbs away (25 m above its start at 85 deg pitch, once reported as
+    """nn-mrac-paper-offline-step climbs away (25 m above its start at 85 deg pitch, once reported as
     0 % overshoot with exit status 0): now it stops at the envelope and exits 1, saying so."""
-    rc = main(["run", "nn-mrac-offline-step", "--no-record", "--out", str(tmp_path)])
+    rc = main(["run", "nn-mrac-paper-offline-step", "--no-record", "--out", str(tmp_path)])
     err = capsys.readouterr().err
     assert rc == 1 and "run failed: left-envelope: pitch beyond +-60 deg" in err
-    rec = json.loads((tmp_path / "nn-mrac-offline-step.json").read_text())
+    rec = json.loads((tmp_path / "nn-mrac-paper-offline-step.json").read_text())
     assert rec["status"] == "left-envelope" and rec["metrics"] is None and rec["simulated_s"] < 40
 
 
