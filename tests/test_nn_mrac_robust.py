@@ -20,7 +20,7 @@ SHIPPED = {"saturation": "hedge"}  # scenarios/nn-mrac-step.toml
 
 def test_robust_rest_is_stable_with_a_tenth_of_a_second_of_delay_margin():
     """The real sampled loop (every controller state) at each hold, on the nonlinear plant's design
-    (prestero-appb): stable, >= 0.1 s of delay margin (measured 0.21-0.25 s). The paper variant
+    (prestero-appb): stable, >= 0.1 s of delay margin (measured 0.22-0.25 s). The paper variant
     keeps less than 0.02 s at every hold (unstable at 0 m: tests/test_margins.py). On the linear
     plant's design (Table 9.3) the robust variant does not hold this at 1 and 10 m (docs)."""
     design = "prestero-appb"
