@@ -27,6 +27,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
@@ -148,7 +149,7 @@ class NNMRAC(Controller):
     name = "nn-mrac"
     Settings = NNMRACSettings
     # One setting per ingredient, each removing it (scripts/ablations.py; tests/test_nn_mrac_ablations.py).
-    ABLATIONS = {
+    ABLATIONS: ClassVar[dict[str, dict]] = {
         "no network": {"mode": "online"},               # the offline-trained network replaced by a seeded, untrained one
         "no online law": {"mode": "offline"},           # the trained network alone, w fixed
         "no projection": {"projection": None},          # |w - w(0)| unbounded

@@ -91,7 +91,8 @@ class TrainingConfig:
 
 
 # The paper variant's weights (controllers/weights/nn_mrac-paper-<set>.npz): +2 m steps, 24 s, 20 iterations.
-PAPER_TRAINING = dict(commands=("step:+2",), horizon_s=24.0, rest_penalty=0.0, saturation_hedge=False, iterations=20)
+PAPER_TRAINING = {"commands": ("step:+2",), "horizon_s": 24.0, "rest_penalty": 0.0, "saturation_hedge": False,
+                  "iterations": 20}
 
 
 def command_series(spec: str, t: np.ndarray, hold_s: float) -> np.ndarray:

@@ -6,10 +6,10 @@ import json
 
 import numpy as np
 import pytest
-
 from auv_sim.controllers import make_controller
 from auv_sim.controllers.nn_mrac import NNMRAC, weights_path
 from auv_sim.controllers.sampled_loop import hold_margins
+
 from auv_sim.experiments.missions import MISSIONS, run_mission
 from auv_sim.vehicle.linear import from_coefficients
 
@@ -97,7 +97,7 @@ def test_every_ablation_is_a_valid_setting():
     model = from_coefficients("prestero-appb")
     assert set(NNMRAC.ABLATIONS) >= {"no network", "no online law", "no projection", "no normalisation",
                                      "no saturation hedge", "no lag hedge", "paper network"}
-    for name, settings in NNMRAC.ABLATIONS.items():
+    for settings in NNMRAC.ABLATIONS.values():
         make_controller("nn-mrac", model, settings)
 
 
