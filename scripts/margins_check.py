@@ -19,7 +19,8 @@ import math
 from concurrent.futures import ProcessPoolExecutor
 
 SCENARIOS = {"mrac": "mrac-step", "mrac-bounded": "mrac-bounded-step", "nn-mrac": "nn-mrac-step",
-             "nn-mrac-offline": "nn-mrac-offline-step", "pid": "pid-step", "lqr": "lqr-step"}
+             "nn-mrac-offline": "nn-mrac-offline-step", "nn-mrac-paper": "nn-mrac-paper-step",
+             "pid": "pid-step", "lqr": "lqr-step"}
 DEFAULT = ["mrac", "nn-mrac", "pid", "lqr"]
 
 

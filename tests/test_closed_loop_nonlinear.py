@@ -16,10 +16,11 @@ from auv_sim.experiments.experiment import run_scenario
 
 SETTLE_FACTOR, SETTLE_PAD_S, OVERSHOOT_PAD_PCT = 2.0, 2.0, 10.0
 SINE_FACTOR, SINE_PAD_M = 1.5, 0.05
-# MRAC's design-bound tests run on 0.4.0's law (mrac-bounded-step), which meets them; the projected
-# default misses them, as docs/controllers.md ("The projected default", "What is left") says, and
+# The design-bound tests run on the variants that meet them: MRAC on 0.4.0's law (mrac-bounded-step),
+# NN-MRAC on the paper's (nn-mrac-paper-step). The defaults keep their real delay margin and give these
+# up (docs/controllers.md: MRAC "The projected default", NN-MRAC "The rest point"); the projected MRAC
 # is held to its measured figures below.
-CONTROLLERS = ["mrac-bounded", "nn-mrac", "pid", "lqr"]
+CONTROLLERS = ["mrac-bounded", "nn-mrac-paper", "pid", "lqr"]
 SINE = {"sine_amplitude_deg": 3.5, "sine_frequency_rad_s": 0.4, "sine_where": "fin"}
 
 
@@ -86,7 +87,7 @@ def test_published_buoyancy_leaves_no_rise_authority():
 
 @pytest.mark.parametrize("name, frozen", [
     ("mrac-bounded", {"alpha": 1e-12, "beta": 1e-12, "bias_gain": 0.0, "feedforward": 0.0}),
-    ("nn-mrac", {"gamma": 1e-12}),
+    ("nn-mrac-paper", {"gamma": 1e-12}),
 ])
 def test_adaptation_rejects_the_sinusoid_where_frozen_gains_do_not(name, frozen):
     """The paper's sinusoid on the nonlinear plant for 120 s: the adaptive controller's late error
