@@ -10,12 +10,13 @@ from .base import Controller, SettingsError
 
 
 def _registry() -> dict[str, type[Controller]]:
+    from .l1 import L1
     from .lqr import LQR
     from .mrac import MRAC
     from .nn_mrac import NNMRAC
     from .pid import CascadePID
 
-    return {c.name: c for c in (MRAC, NNMRAC, CascadePID, LQR)}
+    return {c.name: c for c in (MRAC, NNMRAC, CascadePID, LQR, L1)}
 
 
 def available_controllers() -> list[str]:
