@@ -10,13 +10,14 @@ from .base import Controller, SettingsError
 
 
 def _registry() -> dict[str, type[Controller]]:
+    from .cl_mrac import CLMRAC
     from .l1 import L1
     from .lqr import LQR
     from .mrac import MRAC
     from .nn_mrac import NNMRAC
     from .pid import CascadePID
 
-    return {c.name: c for c in (MRAC, NNMRAC, CascadePID, LQR, L1)}
+    return {c.name: c for c in (MRAC, NNMRAC, CascadePID, LQR, L1, CLMRAC)}
 
 
 def available_controllers() -> list[str]:

@@ -19,7 +19,7 @@ import math
 from concurrent.futures import ProcessPoolExecutor
 
 SCENARIOS = {"mrac": "mrac-step", "nn-mrac": "nn-mrac-step", "nn-mrac-offline": "nn-mrac-offline-step",
-             "pid": "pid-step", "lqr": "lqr-step"}
+             "pid": "pid-step", "lqr": "lqr-step", "l1": "l1-step", "cl-mrac": "cl-mrac-step"}
 DEFAULT = ["mrac", "nn-mrac", "pid", "lqr"]
 
 
