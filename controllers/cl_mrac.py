@@ -16,7 +16,7 @@ the command by the fin's first-order lag). Rows z and theta are kinematics, know
     predictor   xh_dot = -a_e (xh - x) + A0 x + Y p^                         (xh: [w^, q^])
     adaptation  p^_dot = -Gamma (Y^T P x~ + Gamma_c / Gamma sum_j Y_j^T (Y_j p^ - d_j)),  P = I / (2 a_e)
 with x~ = xh - x and the history stack (Y_j, d_j): d_j = [w_dot, q_dot]_j - A0 x_j from central
-differences of the recorded samples. V = x~^T P x~ + p~^T Gamma^-1 p~ has V_dot = -|x~|^2 - 2
+samples in integral form over two periods (:func:`_law_step`). V = x~^T P x~ + p~^T Gamma^-1 p~ has V_dot = -|x~|^2 - 2
 (Gamma_c / Gamma) p~^T Omega p~, Omega = sum_j Y_j^T Y_j: once the stack has rank 3 the parameter
 error decays exponentially with no persistent excitation, and at a hold (Y = 0) the stack keeps
 p^ where it converged. Projection: each factor kept in [bounds] (a clip after each Euler step).
@@ -125,13 +125,16 @@ def _law_step(k, ops, x, depth_cmd_m):
     T = k.period_s
     w = ops.entry(x, 0)
     wq = x[..., :2]
-    # the point one sample back, its derivative by central differences
+    # the data point over the last two periods, in integral form: (x_k - x_{k-2}) / 2T = the mean of
+    # known(x) + Y(w, delta) p, the means of w and known(x) by Simpson's rule on the samples, the
+    # fin's exactly (its model); Y is linear in w and delta, so Y(mean w, mean delta) is the mean Y
     ready = k.history >= 2
     if not ops.idle(ready):
-        xdot = (wq - k.x_prev2[..., :2]) / (2 * T)
-        y_c = _regressor(k, ops, ops.entry(k.x_prev, 0), k.fin_prev)
-        d_c = _b(ops, xdot - _known(k, ops, k.x_prev))
-        _record(k, ops, y_c, d_c, ready)
+        rate = (wq - k.x_prev2[..., :2]) / (2 * T)
+        w_mean = (ops.entry(k.x_prev2, 0) + 4.0 * ops.entry(k.x_prev, 0) + w) / 6.0
+        known = (_known(k, ops, k.x_prev2) + 4.0 * _known(k, ops, k.x_prev) + _known(k, ops, x)) / 6.0
+        y_c = _regressor(k, ops, w_mean, 0.5 * (k.fin_mean_prev + k.fin_mean_last))
+        _record(k, ops, y_c, _b(ops, rate - known), ready)
     # adaptation: predictor error and the stack
     y_now = _ub(ops, _regressor(k, ops, w, k.fin))
     err = (k.xh - wq) * k.p_scale
@@ -147,7 +150,8 @@ def _law_step(k, ops, x, depth_cmd_m):
     fin_mean = v + (k.fin - v) * k.lag_mean
     f = _known(k, ops, x) + np.einsum("...ij,...j->...i", _ub(ops, _regressor(k, ops, w, fin_mean)), k.p)
     k.xh = wq + k.e_decay * (k.xh - wq) + k.e_gain * f
-    k.x_prev2, k.x_prev, k.fin_prev = k.x_prev, x.copy(), k.fin
+    k.x_prev2, k.x_prev = k.x_prev, x.copy()
+    k.fin_mean_prev, k.fin_mean_last = k.fin_mean_last, fin_mean
     k.fin = v + (k.fin - v) * k.lag_decay
     k.history = k.history + 1
     k.v = v
@@ -214,7 +218,7 @@ class CLMRAC(Controller):
         self.p = self.p0.copy()
         self.xh = np.zeros(2)
         self.x_prev, self.x_prev2 = np.zeros(4), np.zeros(4)
-        self.fin, self.fin_prev, self.v = 0.0, 0.0, 0.0
+        self.fin, self.fin_mean_prev, self.fin_mean_last, self.v = 0.0, 0.0, 0.0, 0.0
         self.history = 0
 
     def _step(self, t_s, x, depth_cmd_m):
@@ -236,26 +240,33 @@ class CLMRAC(Controller):
         """The least eigenvalue of Omega = sum_j Y_j^T Y_j (0 until the stack has rank 3)."""
         return float(np.linalg.eigvalsh(np.einsum("pij,pik->jk", self.ys, self.ys))[0])
 
+    def frozen_feedback(self):
+        """u = K_x x + terms in the command at the present estimates (no integral)."""
+        lam, zw, mw = (float(v) for v in self.p)
+        kx = -self.k / lam
+        kx[0] -= ((zw - 1.0) * self.g_z + (mw - 1.0) * self.g_m) / lam
+        return kx, 0.0
+
     def telemetry(self):
         return {"fin_effectiveness": float(self.p[0]), "heave_damping_factor": float(self.p[1]),
                 "munk_moment_factor": float(self.p[2]), "stack_points": float(self.count)}
 
     def state_vector(self) -> np.ndarray:
-        """[p^ (3), [w^, q^], fin model, fin model one sample back, x one and two samples back (4, 4),
+        """[p^ (3), [w^, q^], fin model, its means over the last two periods (2), x one and two samples back (4, 4),
         samples seen (capped at 2), stack count, Y_last (6), stack Y (p x 6), stack d (p x 2)]."""
-        return np.concatenate((self.p, self.xh, [self.fin, self.fin_prev], self.x_prev, self.x_prev2,
+        return np.concatenate((self.p, self.xh, [self.fin, self.fin_mean_prev, self.fin_mean_last], self.x_prev, self.x_prev2,
                                [min(self.history, 2), self.count], self.y_last.ravel(), self.ys.ravel(), self.ds.ravel()))
 
     def load_state_vector(self, v) -> None:
         v = np.asarray(v, dtype=float)
         n = int(self.settings.stack_size)
         self.p, self.xh = v[:3].copy(), v[3:5].copy()
-        self.fin, self.fin_prev = float(v[5]), float(v[6])
-        self.x_prev, self.x_prev2 = v[7:11].copy(), v[11:15].copy()
-        self.history, self.count = int(round(v[15])), int(round(v[16]))
-        self.y_last = v[17:23].reshape(2, 3).copy()
-        self.ys = v[23:23 + 6 * n].reshape(n, 2, 3).copy()
-        self.ds = v[23 + 6 * n:23 + 8 * n].reshape(n, 2).copy()
+        self.fin, self.fin_mean_prev, self.fin_mean_last = (float(s) for s in v[5:8])
+        self.x_prev, self.x_prev2 = v[8:12].copy(), v[12:16].copy()
+        self.history, self.count = int(round(v[16])), int(round(v[17]))
+        self.y_last = v[18:24].reshape(2, 3).copy()
+        self.ys = v[24:24 + 6 * n].reshape(n, 2, 3).copy()
+        self.ds = v[24 + 6 * n:24 + 8 * n].reshape(n, 2).copy()
 
     @classmethod
     def batch(cls, controllers):
@@ -282,7 +293,7 @@ class CLMRACBatch(ControllerBatch):
         self.p = self.p0.copy()
         self.xh = np.zeros((n, 2))
         self.x_prev, self.x_prev2 = np.zeros((n, 4)), np.zeros((n, 4))
-        self.fin, self.fin_prev, self.v = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.fin, self.fin_mean_prev, self.fin_mean_last, self.v = np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n)
         self.history = np.zeros(n, dtype=int)
 
     def control(self, t_s, x, depth_cmd_m):

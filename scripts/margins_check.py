@@ -42,7 +42,7 @@ def one(job):
     if hasattr(at, "loop"):  # the gains MRAC holds there, K(0) + K_x,i (frozen_feedback reads them)
         at.control(0.0, hp.p[:4], hold)
     fb = at.frozen_feedback()
-    fz = frozen(model.A, model.B[:, 0], fb[0], fb[1], 0.1)
+    fz = frozen(model.A, model.B[:, 0], fb[0], fb[1], 0.1) if fb is not None else None  # None: no frozen loop
     row = {"controller": name, "hold": hold, "real": real, "residual": hp.residual, "frozen": fz}
     for kind, sc in (("linear", lin), ("nonlinear", hold_scenario(base, hold, dt_s=dt))):
         row[kind] = ((smallest_delay(sc), fin_gain_limit(sc, "upper"), fin_gain_limit(sc, "lower")) if bisect
@@ -77,7 +77,8 @@ def main(argv=None):
           "bisection nonlinear: delay | nonlinear: GM up / down |")
     print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for r in rows:
-        m, f, li, nl = r["real"], r["frozen"], r["linear"], r["nonlinear"]
+        m, li, nl = r["real"], r["linear"], r["nonlinear"]
+        f = r["frozen"] or argparse.Namespace(delay_s=None, gain=None, phase_deg=None)
         print(f"| {r['controller']} | {r['hold']:g} | {fmt(m.delay_s)} | {fmt(m.gain_upper)} / {fmt(m.gain_lower)} | "
               f"{fmt(m.phase_deg)} | {m.spectral_radius:.5f} | {fmt(f.delay_s)} | {fmt(f.gain)} | {fmt(f.phase_deg)} | "
               f"{fmt(li[0])} | {fmt(li[1])} / {fmt(li[2], lower=True)} | {fmt(nl[0])} | {fmt(nl[1])} / {fmt(nl[2], lower=True)} |", flush=True)
