@@ -263,7 +263,7 @@ class CLMRAC(Controller):
         self.p, self.xh = v[:3].copy(), v[3:5].copy()
         self.fin, self.fin_mean_prev, self.fin_mean_last = (float(s) for s in v[5:8])
         self.x_prev, self.x_prev2 = v[8:12].copy(), v[12:16].copy()
-        self.history, self.count = int(round(v[16])), int(round(v[17]))
+        self.history, self.count = round(v[16]), round(v[17])
         self.y_last = v[18:24].reshape(2, 3).copy()
         self.ys = v[24:24 + 6 * n].reshape(n, 2, 3).copy()
         self.ds = v[24 + 6 * n:24 + 8 * n].reshape(n, 2).copy()
