@@ -15,9 +15,9 @@ leaving them out corrupts the estimates on the nonlinear plant; delta the fin an
 the command by the fin's first-order lag). Rows z and theta are kinematics, known.
     predictor   xh_dot = -a_e (xh - x) + A0 x + Y p^                         (xh: [w^, q^])
     adaptation  p^_dot = -Gamma (Y^T P x~ + Gamma_c / Gamma sum_j Y_j^T (Y_j p^ - d_j)),  P = I / (2 a_e)
-with x~ = xh - x and the history stack (Y_j, d_j): d_j = [w_dot, q_dot]_j - A0 x_j from central
-samples in integral form over two periods (:func:`_law_step`). V = x~^T P x~ + p~^T Gamma^-1 p~ has V_dot = -|x~|^2 - 2
-(Gamma_c / Gamma) p~^T Omega p~, Omega = sum_j Y_j^T Y_j: once the stack has rank 3 the parameter
+with x~ = xh - x and the history stack (Y_j, d_j): d_j = [w_dot, q_dot]_j - A0 x_j, taken in
+integral form over two periods (:func:`_law_step`). V = x~^T P x~ + p~^T Gamma^-1 p~ has
+V_dot = -|x~|^2 - 2 (Gamma_c / Gamma) p~^T Omega p~, Omega = sum_j Y_j^T Y_j: once the stack has rank 3 the parameter
 error decays exponentially with no persistent excitation, and at a hold (Y = 0) the stack keeps
 p^ where it converged. Projection: each factor kept in [bounds] (a clip after each Euler step).
 A point is recorded when it is new enough, |Y - Y_last|^2 / |Y| >= ``novelty`` (Chowdhary &
