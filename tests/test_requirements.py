@@ -90,13 +90,13 @@ def test_duration_from_the_command_line_leaves_the_requirements_unchecked(tmp_pa
 
 def test_every_shipped_scenario_meets_its_requirements():
     """The shipped bounds hold today (each file's comments give the measured figure); the one
-    scenario without any, nn-mrac-offline-step, is the paper's failure and leaves its envelope."""
+    scenario without any, nn-mrac-paper-offline-step, is the paper's failure and leaves its envelope."""
     from auv_sim.experiments.experiment import run_scenario
 
     for name in available_scenarios():
         sc = load(name)
         exp = run_scenario(sc)
-        if name == "nn-mrac-offline-step":
+        if name == "nn-mrac-paper-offline-step":
             assert not sc.requirements.bounds() and exp.status == "left-envelope"
             continue
         assert len(exp.requirements) > 2, name
