@@ -5,19 +5,41 @@ import numpy as np
 from scipy.linalg import expm
 
 
-def outputs(ctrls, batch, t_s: float, xs: np.ndarray, depth_cmd_m: float, names) -> list[list[float]]:
-    """Per controller: [fin command, telemetry ``names``..., reference depth] after one control step,
-    through ``batch`` (one call for all) or each controller alone when ``batch`` is None."""
+def outputs(ctrls, batch, t_s: float, xs: np.ndarray, depth_cmd_m: float, names,
+            reference: bool = True) -> list[list[float]]:
+    """Per controller: [fin command, telemetry ``names``..., reference depth (with ``reference``)]
+    after one control step, through ``batch`` (one call for all) or each controller alone when
+    ``batch`` is None."""
     if batch is not None:
         us = batch.control(t_s, xs, np.full(len(ctrls), depth_cmd_m))
-        tele, z_m = batch.telemetry(), batch.reference_depth()
-        return [[us[i]] + [tele[n][i] for n in names] + [z_m[i]] for i in range(len(ctrls))]
+        tele = batch.telemetry()
+        z_m = batch.reference_depth() if reference else None
+        return [[us[i]] + [tele[n][i] for n in names] + ([z_m[i]] if reference else []) for i in range(len(ctrls))]
     got = []
     for c, x in zip(ctrls, xs):
         u = c.control(t_s, x, depth_cmd_m)
         tele = c.telemetry()
-        got.append([u] + [tele[n] for n in names] + [c.reference_depth()])
+        got.append([u] + [tele[n] for n in names] + ([c.reference_depth()] if reference else []))
     return got
+
+
+def against_reference(ctrls, batch, refs, plants, depth_cmd_at, steps: int, names) -> tuple[float, int]:
+    """The controllers (alone, or as ``batch``) and their float references (``ref.step(x, z_cmd) ->
+    (u, [values of names])``, ``ref.lim``) side by side, each on its own linear plant, for ``steps``
+    control periods under ``depth_cmd_at(t_s)``: (the largest difference in the fin command and the
+    telemetry ``names``, the steps at which the reference's fin was at its limit)."""
+    n_sub = round(ctrls[0].period_s / plants[0].timestep_s)
+    worst, at_limit = 0.0, 0
+    for k in range(steps):
+        t = k * ctrls[0].period_s
+        zc = depth_cmd_at(t)
+        xs = np.array([p.x for p in plants])
+        for g, ref, x, plant in zip(outputs(ctrls, batch, t, xs, zc, names, reference=False), refs, xs, plants):
+            u_r, values = ref.step(x, zc)
+            worst = max(worst, max(abs(a - b) for a, b in zip(g, [u_r] + values)))
+            at_limit += abs(u_r) >= ref.lim
+            plant.step(g[0], n_sub)
+    return worst, at_limit
 
 
 def clip(v, lo, hi):

@@ -9,9 +9,10 @@ test fails)."""
 
 import numpy as np
 import pytest
+from auv_sim.controllers import make_controller
+from lawcheck import against_reference
 from scipy.linalg import expm
 
-from auv_sim.controllers import make_controller
 from auv_sim.experiments.closed_loop import run_closed_loop
 from auv_sim.experiments.scenario import DepthCommand
 from auv_sim.vehicle import linear
@@ -199,22 +200,8 @@ def test_the_law_is_the_published_one(settings):
         batch = type(ctrls[0]).batch(ctrls) if batched else None
         refs = [ReferenceCL(c) for c in ctrls]
         plants = [LinearPlant(plant()) for _ in ctrls]
-        n_sub = round(ctrls[0].period_s / plants[0].timestep_s)
-        worst, at_limit = 0.0, 0
-        for k in range(750):
-            t = k * ctrls[0].period_s
-            zc = 2.0 if t < 5 else (4.0 if t < 10 else 1.0)
-            xs = np.array([p.x for p in plants])
-            if batch is not None:
-                us, tele = batch.control(t, xs, np.full(len(ctrls), zc)), batch.telemetry()
-                got = [[us[i]] + [tele[n][i] for n in names] for i in range(len(ctrls))]
-            else:
-                got = [[c.control(t, x, zc)] + [c.telemetry()[n] for n in names] for c, x in zip(ctrls, xs)]
-            for g, ref, x, pl in zip(got, refs, xs, plants):
-                u_r, est = ref.step(x, zc)
-                worst = max(worst, max(abs(a - b) for a, b in zip(g, [u_r] + est)))
-                at_limit += abs(u_r) >= ref.lim
-                pl.step(g[0], n_sub)
+        worst, at_limit = against_reference(ctrls, batch, refs, plants,
+                                            lambda t: 2.0 if t < 5 else (4.0 if t < 10 else 1.0), 750, names)
         full = all(len(r.stack) == r.c.settings.stack_size for r in refs)
         print(f"{settings}, {'batch' if batched else 'alone'}: worst {worst:.1e}, at the limit {at_limit}, full {full}")
         assert worst <= 1e-9 and at_limit > 0 and full

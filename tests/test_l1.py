@@ -11,11 +11,12 @@ import math
 
 import numpy as np
 import pytest
-from scipy.linalg import expm, solve_continuous_are
-
 from auv_sim.controllers import make_controller
 from auv_sim.controllers.l1 import delay_margin
 from auv_sim.controllers.sampled_loop import hold_margins
+from lawcheck import against_reference
+from scipy.linalg import expm, solve_continuous_are
+
 from auv_sim.vehicle import linear
 from auv_sim.vehicle.linear_plant import LinearPlant
 
@@ -155,22 +156,7 @@ def test_the_law_is_the_published_one(settings):
         batch = type(ctrls[0]).batch(ctrls) if batched else None
         refs = [ReferenceL1(c, d) for c, d in zip(ctrls, designs)]
         plants = [LinearPlant(PLANT) for _ in ctrls]
-        n_sub = round(ctrls[0].period_s / plants[0].timestep_s)
-        worst, at_limit = 0.0, 0
-        for k in range(1000):
-            t = k * ctrls[0].period_s
-            zc = 2.0 if t < 10 else 4.0
-            xs = np.array([p.x for p in plants])
-            if batch is not None:
-                us, tele = batch.control(t, xs, np.full(len(ctrls), zc)), batch.telemetry()
-                got = [[us[i]] + [tele[n][i] for n in names] for i in range(len(ctrls))]
-            else:
-                got = [[c.control(t, x, zc)] + [c.telemetry()[n] for n in names] for c, x in zip(ctrls, xs)]
-            for g, ref, x, plant in zip(got, refs, xs, plants):
-                u_r, sig = ref.step(x, zc)
-                worst = max(worst, max(abs(a - b) for a, b in zip(g, [u_r] + sig)))
-                at_limit += abs(u_r) >= ref.lim
-                plant.step(g[0], n_sub)
+        worst, at_limit = against_reference(ctrls, batch, refs, plants, lambda t: 2.0 if t < 10 else 4.0, 1000, names)
         print(f"{settings}, {'batch' if batched else 'alone'}: worst {worst:.1e}, at the limit {at_limit} steps")
         assert worst <= TOL and at_limit > 0
 
