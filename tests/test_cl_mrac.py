@@ -7,17 +7,18 @@ Checked by hand when written: in the reference, the stack term's sign flipped gi
 3.8, and a stack that never replaces a point (no least-eigenvalue selection) 1.9 (the reference
 test fails)."""
 
+from scipy.linalg import expm
 import numpy as np
 import pytest
-from auv_sim.controllers import make_controller
-from lawcheck import against_reference
-from scipy.linalg import expm
 
+from auv_sim.controllers import make_controller
 from auv_sim.experiments.closed_loop import run_closed_loop
 from auv_sim.experiments.scenario import DepthCommand
 from auv_sim.vehicle import linear
 from auv_sim.vehicle.coefficients import resolve
 from auv_sim.vehicle.linear_plant import LinearPlant
+
+from lawcheck import against_reference
 
 TABLE = "prestero-table-9.3"
 DESIGN = linear.from_coefficients(TABLE)

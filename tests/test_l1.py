@@ -9,16 +9,17 @@ adaptation's sign flipped 3.4-7.8 (the reference test fails)."""
 
 import math
 
+from scipy.linalg import expm, solve_continuous_are
 import numpy as np
 import pytest
+
 from auv_sim.controllers import make_controller
 from auv_sim.controllers.l1 import delay_margin
 from auv_sim.controllers.sampled_loop import hold_margins
-from lawcheck import against_reference
-from scipy.linalg import expm, solve_continuous_are
-
 from auv_sim.vehicle import linear
 from auv_sim.vehicle.linear_plant import LinearPlant
+
+from lawcheck import against_reference
 
 DESIGN = linear.from_coefficients("prestero-appb")
 TABLE = "prestero-table-9.3"
