@@ -7,9 +7,9 @@ Checked by hand when written: in the reference, the stack term's sign flipped gi
 3.8, and a stack that never replaces a point (no least-eigenvalue selection) 1.9 (the reference
 test fails)."""
 
-from scipy.linalg import expm
 import numpy as np
 import pytest
+from scipy.linalg import expm
 
 from auv_sim.controllers import make_controller
 from auv_sim.experiments.closed_loop import run_closed_loop

@@ -9,9 +9,9 @@ adaptation's sign flipped 3.4-7.8 (the reference test fails)."""
 
 import math
 
-from scipy.linalg import expm, solve_continuous_are
 import numpy as np
 import pytest
+from scipy.linalg import expm, solve_continuous_are
 
 from auv_sim.controllers import make_controller
 from auv_sim.controllers.l1 import delay_margin
