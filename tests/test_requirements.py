@@ -199,4 +199,4 @@ def test_requirements_do_not_change_what_a_stored_row_depends_on(tmp_path):
 
 def test_the_shipped_campaign_states_requirements():
     camp = C.load_campaign("paper-robustness")
-    assert set(camp.requirements) >= {"failure_rate", "settling_time_s.p95", "overshoot_pct.p50"}
+    assert set(camp.requirements) >= {"failure_rate", "overshoot_pct.p50", "rms_cmd_error_m.p95"}
