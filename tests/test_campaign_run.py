@@ -323,8 +323,20 @@ def test_the_ray_client_address_gives_the_local_rows(tmp_path, full):
         while not _accepts(port):
             assert time.monotonic() < deadline, "the Ray client server did not start"
             time.sleep(0.1)
-        R.run_campaign(C.load_campaign(p), tmp_path / "out", chunk=CHUNK, progress=False, backend="ray",
-                       address=f"ray://127.0.0.1:{port}")
+        for attempt in (1, 2):
+            try:
+                R.run_campaign(C.load_campaign(p), tmp_path / "out", chunk=CHUNK, progress=False, backend="ray",
+                               address=f"ray://127.0.0.1:{port}")
+                break
+            except C.InputError as e:
+                # Ray's client server sometimes fails to start its per-client process on a loaded 2-core
+                # machine ("Initialization failure from server", 2 of 3 full runs on 2026-12-15, never
+                # alone): that is Ray's, not the address handling this test is about, so once more
+                import ray
+
+                ray.shutdown()
+                if attempt == 2 or "Initialization failure from server" not in str(e):
+                    raise
     finally:
         cluster.shutdown()
     assert rows(tmp_path / "out") == reference

@@ -75,7 +75,8 @@ def _init(address: str | None, workers: int) -> None:
             ray.init(runtime_env=BLAS_ENV, log_to_driver=False, logging_level="ERROR", **kwargs)
             _restore(handlers)
     except (ConnectionError, ValueError, RuntimeError, TimeoutError) as e:
-        first = (str(e).strip().splitlines() or [type(e).__name__])[0]
+        lines = [x.strip() for x in str(e).strip().splitlines() if x.strip()] or [type(e).__name__]
+        first = lines[0] if not lines[0].endswith(":") or len(lines) == 1 else f"{lines[0]} {lines[1]}"
         raise InputError(f"--address {address}: {first}" if address else f"--backend ray: {first}") from None
     except SystemExit as e:  # SIGTERM while ray.init ran its own handler
         if e.code == signal.SIGTERM:
