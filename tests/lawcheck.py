@@ -42,6 +42,15 @@ def against_reference(ctrls, batch, refs, plants, depth_cmd_at, steps: int, name
     return worst, at_limit
 
 
+def design_terms(c) -> tuple[list[float], list[float], float]:
+    """What a model follower's reference reads off its design, in floats: (the row B^T P, so that
+    y_e = B^T P e; K_x(0); K_u(0))."""
+    b = [float(v) for v in c.model.B[:, 0]]
+    P = c.P.tolist()
+    bp = [sum(b[i] * P[i][j] for i in range(4)) for j in range(4)]
+    return bp, [float(v) for v in c.Kx0], float(c.Ku0)
+
+
 def clip(v, lo, hi):
     return min(max(v, lo), hi)
 

@@ -21,7 +21,7 @@ import pytest
 from auv_sim.controllers import make_controller
 from auv_sim.vehicle import linear
 from auv_sim.vehicle.linear_plant import LinearPlant
-from lawcheck import ReferenceModel, clip, mv, outputs
+from lawcheck import ReferenceModel, clip, design_terms, mv, outputs
 
 DESIGN = linear.from_coefficients("prestero-table-9.3")
 PLANT = linear.from_coefficients("prestero-table-9.3", scale={"hydrodynamic": 1.3})
@@ -58,11 +58,8 @@ class Reference:
     def __init__(self, c):
         st = c.settings
         self.st, self.T, self.lim = st, c.period_s, c.fin_limit_rad
-        b = [float(v) for v in c.model.B[:, 0]]
-        P = c.P.tolist()
-        self.bp = [sum(b[i] * P[i][j] for i in range(4)) for j in range(4)]  # y_e = B^T P e
+        self.bp, self.kx0, self.ku0 = design_terms(c)  # y_e = B^T P e
         self.alpha, self.alpha_p = c.alpha.tolist(), c.alpha_p.tolist()
-        self.kx0, self.ku0 = [float(v) for v in c.Kx0], float(c.Ku0)
         self.box = None if c.gain_box is None else [float(v) for v in c.gain_box]
         self.model = ReferenceModel(c.ref.Am, c.ref.Bm[:, 0], c.model.B[:, 0], self.T, st.actuator_tau_s)
         self.blim = self.lim if st.bias_limit_deg is None else st.bias_limit_deg * np.pi / 180.0

@@ -35,7 +35,7 @@ from auv_sim.controllers.base import Many, One
 from auv_sim.controllers.reference_loop import ReferenceLoopBatch, advance, output_error
 from auv_sim.vehicle import linear
 from auv_sim.vehicle.linear_plant import LinearPlant
-from lawcheck import ReferenceModel, clip, mv, outputs
+from lawcheck import ReferenceModel, clip, design_terms, mv, outputs
 
 PLANT = linear.from_coefficients("prestero-table-9.3", scale={"hydrodynamic": 1.3})
 TOL = 1e-12
@@ -66,10 +66,7 @@ class Reference:
     def __init__(self, c):
         st = c.settings
         self.st, self.T, self.lim = st, c.period_s, c.fin_limit_rad
-        b = [float(v) for v in c.model.B[:, 0]]
-        P = c.P.tolist()
-        self.bp = [sum(b[i] * P[i][j] for i in range(4)) for j in range(4)]  # y_e = B^T P e
-        self.kx0, self.ku0 = [float(v) for v in c.Kx0], float(c.Ku0)
+        self.bp, self.kx0, self.ku0 = design_terms(c)  # y_e = B^T P e
         self.W1, self.b1 = c.W1.tolist(), [float(v) for v in c.b1]
         self.w0 = [float(v) for v in c.w0]
         self.w = list(self.w0)
