@@ -19,7 +19,12 @@ with x~ = xh - x and the history stack (Y_j, d_j): d_j = [w_dot, q_dot]_j - A0 x
 integral form over two periods (:func:`_law_step`). V = x~^T P x~ + p~^T Gamma^-1 p~ has
 V_dot = -|x~|^2 - 2 (Gamma_c / Gamma) p~^T Omega p~, Omega = sum_j Y_j^T Y_j: once the stack has rank 3 the parameter
 error decays exponentially with no persistent excitation, and at a hold (Y = 0) the stack keeps
-p^ where it converged. Projection: each factor kept in [bounds] (a clip after each Euler step).
+p^ where it converged. Discretised per control period T: the predictor's term by Euler, the stack's
+by backward Euler, p+ = (I + T Gamma_c Omega)^-1 (p^ - T Gamma Y^T P x~ + T Gamma_c sum_j Y_j^T d_j),
+which contracts p~ for any T Gamma_c Omega; forward Euler diverges once T Gamma_c lambda_max(Omega)
+> 2, and the Table 9.3 set's stack reaches 2.49 on a 2 m step (the estimates then flipped between
+their bounds every period: 0.6.0's chatter, docs/controllers.md). Projection: each factor kept in
+[bounds] (a clip after each step).
 A point is recorded when it is new enough, |Y - Y_last|^2 / |Y| >= ``novelty`` (Chowdhary &
 Johnson 2011), and |Y| >= ``min_regressor``; a full stack takes it in place of the point whose
 replacement most increases the least eigenvalue of Omega, if any does.
@@ -135,13 +140,15 @@ def _law_step(k, ops, x, depth_cmd_m):
         known = (_known(k, ops, k.x_prev2) + 4.0 * _known(k, ops, k.x_prev) + _known(k, ops, x)) / 6.0
         y_c = _regressor(k, ops, w_mean, 0.5 * (k.fin_mean_prev + k.fin_mean_last))
         _record(k, ops, y_c, _b(ops, rate - known), ready)
-    # adaptation: predictor error and the stack
+    # adaptation: the predictor-error term explicit, the stack's term implicit (module docstring)
     y_now = _ub(ops, _regressor(k, ops, w, k.fin))
     err = (k.xh - wq) * k.p_scale
     grad = k.gamma * np.einsum("...ij,...i->...j", y_now, err)
-    resid = np.einsum("...pij,...j->...pi", k.ys, k.p) - k.ds
-    grad = grad + k.gamma_cl * np.einsum("...pij,...pi->...j", k.ys, resid)
-    k.p = np.minimum(np.maximum(k.p - T * grad, k.p_lo), k.p_hi)
+    omega = np.einsum("...pij,...pik->...jk", k.ys, k.ys)
+    rho = np.einsum("...pij,...pi->...j", k.ys, k.ds)
+    gc = T * np.asarray(k.gamma_cl)[..., None]
+    p_new = np.linalg.solve(np.eye(3) + gc * omega, (k.p - T * grad + gc[..., 0] * rho)[..., None])[..., 0]
+    k.p = np.minimum(np.maximum(p_new, k.p_lo), k.p_hi)
     lam, zw, mw = ops.columns(k.p) if ops is Many else (float(k.p[0]), float(k.p[1]), float(k.p[2]))
     phi = ops.minus_z(x, depth_cmd_m)
     u = (-ops.dot(k.k, phi) - ((zw - 1.0) * k.g_z + (mw - 1.0) * k.g_m) * w) / lam

@@ -61,9 +61,9 @@ def converge(settings, dt_s=0.01, duration_s=80.0):
 
 def test_estimates_converge_without_persistent_excitation_and_stay_through_the_hold():
     """One 2 m step on the linear plant (fin effectiveness x0.7, Z_w x1.3, M_w x0.8), the guess
-    [2, 0.5, 1.6]: from 20 s the estimates are within 5 % of the truth (measured: 0.6, 1.2, 2.8 %;
+    [2, 0.5, 1.6]: from 20 s the estimates are within 5 % of the truth (measured: 1.2, 1.3, 3.2 %;
     the rest is the plant's 10 ms fin staircase against the controller's continuous lag model: at a
-    2 ms physics step, 0.2, 0.2, 0.6 %, asserted within 1 %) and move less than 1e-4 over the 60 s
+    2 ms physics step, 0.3, 0.3, 0.7 %, asserted within 1 %) and move less than 1e-4 over the 60 s
     hold that follows (the step is over by 20 s: nothing excites the plant). Without the stack
     (gamma_cl = 0) the predictor's gradient alone leaves an estimate more than 10 % off."""
     t, p, r, c = converge({})
@@ -102,8 +102,8 @@ def sampled_lyapunov(sign, steps=1500):
 
 
 def test_lyapunov_function_does_not_increase_on_the_design_model():
-    """Sampled at the control rate V may rise by the Euler step of the adaptation and the predictor's
-    held x: measured at most 3.4e-4 V(0) in one step. Tolerance 1e-3 V(0) per step; V at 30 s below
+    """Sampled at the control rate V may rise by the Euler step of the predictor's term and the
+    predictor's held x: measured at most 3.4e-4 V(0) in one step. Tolerance 1e-3 V(0) per step; V at 30 s below
     1e-4 V(0) (the estimates reach the truth to 1e-3). Flipped signs: V grows past 10 V(0)."""
     v, c = sampled_lyapunov(1.0)
     print(f"V(0) {v[0]:.3e}, V(end) {v[-1]:.3e}, largest rise {np.diff(v).max() / v[0]:.2e} V(0), p {c.p}")
@@ -166,10 +166,16 @@ class ReferenceCL:
         y = self.regressor(w, self.fin)
         err = [(self.xh[i] - x[i]) / (2 * c.settings.predictor_pole_rad_s) for i in range(2)]
         grad = [c.gamma * sum(y[i][j] * err[i] for i in range(2)) for j in range(3)]
+        # the stack's term by backward Euler: (I + T Gamma_c Omega) p+ = p - T grad + T Gamma_c sum Y_j^T d_j
+        m = [[float(i == j) for j in range(3)] for i in range(3)]
+        rhs = [self.p[j] - T * grad[j] for j in range(3)]
         for ys, ds in self.stack:
-            res = [sum(ys[i][m] * self.p[m] for m in range(3)) - ds[i] for i in range(2)]
-            grad = [grad[j] + c.gamma_cl * sum(ys[i][j] * res[i] for i in range(2)) for j in range(3)]
-        self.p = [min(max(self.p[j] - T * grad[j], c.p_lo), c.p_hi) for j in range(3)]
+            for j in range(3):
+                rhs[j] += T * c.gamma_cl * sum(ys[i][j] * ds[i] for i in range(2))
+                for m_ in range(3):
+                    m[j][m_] += T * c.gamma_cl * sum(ys[i][j] * ys[i][m_] for i in range(2))
+        p_new = np.linalg.solve(np.array(m), np.array(rhs)).tolist()
+        self.p = [min(max(p_new[j], c.p_lo), c.p_hi) for j in range(3)]
         lam, zw, mw = self.p
         phi = [x[0], x[1], x[2] - r, x[3]]
         u = (-sum(k * v for k, v in zip(c.k, phi)) - ((zw - 1) * c.g_z + (mw - 1) * c.g_m) * w) / lam
@@ -227,3 +233,62 @@ def test_estimates_on_the_nonlinear_plant_stay_near_its_linearisation():
     p = np.array([tel[k][-1] for k in ("fin_effectiveness", "heave_damping_factor", "munk_moment_factor")])
     print(f"estimates at 40 s: {p}")
     assert np.abs(p - 1).max() < 0.03
+
+
+def test_one_stack_step_is_backward_euler_and_contracts_however_stiff():
+    """With the predictor's term off (Gamma = 0 in the step: x~ = 0) and a stack of exact data for p*,
+    one period moves p^ to p* + (I + T Gamma_c Omega)^-1 (p^ - p*) (backward Euler on p^_dot =
+    -Gamma_c (Omega p^ - sum Y_j^T d_j)): the error contracts for any T Gamma_c Omega. At T Gamma_c
+    lambda_max(Omega) = 50, forward Euler would multiply the error along the stiff direction by -49."""
+    c = make_controller("cl-mrac", DESIGN, {"bounds": [0.01, 100.0], "stack_size": 4})
+    p_star = np.array([0.9, 1.1, 1.05])
+    rng = np.random.default_rng(3)
+    c.ys = rng.normal(0.0, 1.0, (4, 2, 3))
+    c.ds = np.einsum("pij,j->pi", c.ys, p_star)
+    c.count = 4
+    omega = np.einsum("pij,pik->jk", c.ys, c.ys)
+    c.gamma_cl = 50.0 / (c.period_s * np.linalg.eigvalsh(omega)[-1])
+    x = np.zeros(4)
+    c.xh, c.history = x[:2].copy(), 1  # x~ = 0; one sample seen, so no point is recorded this period
+    p0 = c.p.copy()
+    c.control(0.0, x, 0.0)
+    want = p_star + np.linalg.solve(np.eye(3) + c.period_s * c.gamma_cl * omega, p0 - p_star)
+    assert np.allclose(c.p, want, rtol=0, atol=1e-12)
+    assert np.linalg.norm(c.p - p_star) < np.linalg.norm(p0 - p_star)
+
+
+def test_no_chatter_and_true_estimates_where_the_stack_is_stiff():
+    """The shipped default on the linear Table 9.3 plant it is designed on (the truth is p = 1), a
+    300 s step sequence (0 -> 2 -> 0 -> 2 -> 4 -> 2 m, as scripts/long_missions.py). Its stack reaches
+    T Gamma_c lambda_max(Omega) > 2, where 0.6.0's forward-Euler step diverged: the estimates then
+    flipped between their bounds every period and the fin chattered (measured on 0.6.0: 9.1 reversals/s,
+    lambda^ 1.92, M_w's factor at its 0.25 bound). Now: at most 0.5 reversals/s (measured 0.05), the
+    estimates within 5 % of 1 (measured 1.0, 2.5, 3.7 %), every hold within 1 cm."""
+    import auv_sim.controllers.cl_mrac as cl
+
+    seen = []
+    law = cl._law_step
+
+    def watched(k, ops, x, depth_cmd_m):
+        u = law(k, ops, x, depth_cmd_m)
+        seen.append(k.period_s * k.gamma_cl * np.linalg.eigvalsh(np.einsum("pij,pik->jk", k.ys, k.ys))[-1])
+        return u
+
+    steps = [[10.0, 2.0], [70.0, 0.0], [130.0, 2.0], [190.0, 4.0], [250.0, 2.0]]
+    c = make_controller("cl-mrac", DESIGN)
+    cl._law_step = watched
+    try:
+        r = run_closed_loop(LinearPlant(DESIGN), c, DepthCommand(kind="sequence", steps=steps), 300.0)
+    finally:
+        cl._law_step = law
+    from auv_sim.experiments.metrics import fin_chatter
+
+    reversals, _ = fin_chatter(r["t"], r["controller_cmd"])
+    held = np.zeros(len(r["t"]), dtype=bool)
+    for end in [70.0, 130.0, 190.0, 250.0, 300.0]:
+        held |= (r["t"] > end - 5.0) & (r["t"] <= end)
+    hold = np.abs(r["z"] - r["depth_cmd"])[held].max()
+    err = np.abs(c.p - 1.0)
+    print(f"largest T Gamma_c lambda_max {max(seen):.2f}; reversals {reversals:.3f}/s; estimates {c.p}; hold {hold:.4f} m")
+    assert max(seen) > 2.0
+    assert reversals <= 0.5 and (err < 0.05).all() and hold < 0.01
