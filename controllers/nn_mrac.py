@@ -1,7 +1,9 @@
 """NN-MRAC: the reference-model baseline plus an MLP term, trained offline and adapted online.
 
-u = K_x0 x + K_u0 u_m + u_nn,   u_nn = w^T h(xi),   h = [tanh(W1 xi + b1) - tanh(b1); 1]
-(centred so that u_nn = 0 at rest on the reference, xi = 0, whatever the trained weights)
+u = K_x0 x + K_u0 u_m + u_nn,   u_nn = w^T h(xi),   h = [tanh(W1 xi + b1) - tanh(W1 xi_rest + b1); 1]
+centred on the rest line (centre = "rest", the robust default): xi_rest = xi at x = [0, 0, u_m, 0],
+z_m = u_m, so the hidden units vanish at every hold, whatever the weights; centre = "origin" (the
+paper variant) takes xi_rest = 0: u_nn = 0 only at rest at the datum.
 K_x0 = B°(A_m - A), K_u0 = B° B_m are the ideal MRAC gains of the reference model (the MRAC's K(0)).
 xi is the paper's input vector [y, y_e, u_m] = [z, z_m - z, u_m] (scaled), optionally followed by
 the state [w, q, theta] (``inputs = "paper+state"``). The paper's network outputs the stern-plane
@@ -16,8 +18,10 @@ non-increasing up to the approximation error (tests/test_controllers.py pins the
 mode: "offline" (trained weights, no online law), "online" (output layer from zero, seeded random
 hidden layer, online law), "both" (trained weights, then the online law; default).
 variant: "robust" (default: weights trained on richer commands with a penalty on the network's value
-and slope at rest, and a small Gamma, so that the real loop keeps 0.1 s of delay margin at every
-hold) or "paper" (the +2 m-step weights and Gamma = 1: unstable at a 0 m hold); VARIANTS.
+and slope at rest; h centred on the rest line and the output bias not adapted, so that at a hold the
+online law adds no fin and integrates nothing and the real loop keeps the trained network's delay
+margin; Gamma = 0.5, projection 0.02) or "paper" (the +2 m-step weights, origin centring, the bias
+adapted, Gamma = 1: unstable at a 0 m hold); VARIANTS.
 """
 
 from __future__ import annotations
@@ -62,20 +66,34 @@ def features(x: np.ndarray, z_m: float, u_m: float, n_in: int) -> np.ndarray:
     return _features(One, x, z_m, u_m, n_in)
 
 
-def _hidden(k, ops, xi):
-    """h = [tanh(W1 xi + b1) - tanh(b1); 1]."""
+def _rest_features(ops, u_m, n_in):
+    """xi on the rest line of command u_m: the vehicle holding it, x = [0, 0, u_m, 0], z_m = u_m."""
+    zero = 0.0 * u_m
+    return ops.stack((u_m, zero, u_m) if n_in == 3 else (u_m, zero, u_m, zero, zero, zero)) / _SCALES[n_in]
+
+
+def _hidden(k, ops, xi, u_m):
+    """h = [tanh(W1 xi + b1) - tanh(W1 xi_rest + b1); 1], centred on the rest line of u_m
+    (centre = "rest"), or [tanh(W1 xi + b1) - tanh(b1); 1] (centre = "origin": xi_rest = 0)."""
     h = np.ones(xi.shape[:-1] + (k.b1.shape[-1] + 1,))
-    h[..., :-1] = np.tanh(ops.mv(k.W1, xi) + k.b1) - k.tanh_b1
+    if k._rest_centre:
+        h[..., :-1] = np.tanh(ops.mv(k.W1, xi) + k.b1) - np.tanh(ops.mv(k.W1, _rest_features(ops, u_m, k.n_in)) + k.b1)
+    else:
+        h[..., :-1] = np.tanh(ops.mv(k.W1, xi) + k.b1) - k.tanh_b1
     return h
 
 
 def _weight_rate(k, ops, h, y_e):
-    """Eq. (26) for u_nn = +w^T h and e = x - x_m: dw/dt = -Gamma h y_e."""
-    return ops.sv(y_e, -k.settings.gamma * h)
+    """Eq. (26) for u_nn = +w^T h and e = x - x_m: dw/dt = -Gamma h y_e; the output bias's entry 0
+    where it is not adapted (adapt_bias = false)."""
+    return ops.sv(y_e, -k.settings.gamma * (h if k._rate_mask is None else h * k._rate_mask))
 
 
 def _law_constants(k):
-    k._freeze, k._hedge_saturation = k.settings.saturation == "freeze", k.settings.saturation == "hedge"
+    st = k.settings
+    k._freeze, k._hedge_saturation = st.saturation == "freeze", st.saturation == "hedge"
+    k._rest_centre = st.centre == "rest"
+    k._rate_mask = None if st.adapt_bias else np.append(np.ones(k.b1.shape[-1]), 0.0)
 
 
 def _law_step(k, ops, x, u_m):
@@ -85,7 +103,7 @@ def _law_step(k, ops, x, u_m):
     reference loop's update. Returns (u, u_sat)."""
     st, T = k.settings, k.period_s
     y_e = k.y_e = output_error(k.loop, ops, x)
-    h = _hidden(k, ops, _features(ops, x, ops.z(k.loop.x_m), u_m, k.n_in))
+    h = _hidden(k, ops, _features(ops, x, ops.z(k.loop.x_m), u_m, k.n_in), u_m)
     if k.online and not (k._freeze and ops.every(k.saturated)):
         rate = _weight_rate(k, ops, h, y_e)
         if st.normalise:  # dw/dt / (1 + normalise |h|^2)
@@ -131,6 +149,9 @@ class NNMRACSettings:
     actuator_hedge: bool = True   # hedge the modelled fin lag in the reference model, as in MRAC
     actuator_tau_s: float = 0.1
     seed: int = 0                 # hidden layer for mode "online"
+    centre: str | None = None     # "rest" (h = 0 on the rest line z = z_m = u_m, every hold) or "origin"
+                                  # (h = 0 at xi = 0 only); None: the variant's
+    adapt_bias: bool | None = None  # adapt the output bias (the constant unit of h) online; None: the variant's
     reference: dict = field(default_factory=dict)
 
 
@@ -139,9 +160,14 @@ PROJECTION_UNSET = -1.0  # the projection setting's "not given" (None already me
 # "paper" is the network trained on +2 m steps alone with Gamma = 1 (unstable at a 0 m hold, 1-8 ms of
 # delay margin elsewhere); "robust" is the network trained on richer commands with a penalty on its
 # value and slope at rest, and Gamma small enough to keep the real loop's delay margin above 0.1 s.
+# "robust" since 0.7.0 (docs/controllers.md, NN-MRAC, "Holding depth on the nonlinear plant"): h centred
+# on the rest line and the output bias not adapted, so that at every hold the online law neither adds
+# fin nor integrates y_e; that frees Gamma from the rest's delay margin (0.02 in 0.6.0: a slow law that
+# fell into a +-0.5 m cycle on the nonlinear plant after a 2 m step), and the projection bounds what
+# the adapted weights can add to the network's slope at rest.
 VARIANTS = {
-    "robust": {"gamma": 0.02, "projection": 0.05},
-    "paper": {"gamma": 1.0, "projection": 0.5},
+    "robust": {"gamma": 0.5, "projection": 0.02, "centre": "rest", "adapt_bias": False},
+    "paper": {"gamma": 1.0, "projection": 0.5, "centre": "origin", "adapt_bias": True},
 }
 
 
@@ -157,6 +183,9 @@ class NNMRAC(Controller):
         "no saturation hedge": {"saturation": "none"},  # the reference model not hedged by the fin's saturation
         "no lag hedge": {"actuator_hedge": False},      # the reference model not hedged by the fin's lag
         "paper network": {"variant": "robust", "weights": "paper"},  # the paper's weights (no rest penalty) under the robust law
+        "origin centring": {"centre": "origin"},        # h centred at xi = 0 only: the adapted weights add fin at a hold
+        "bias adapted": {"adapt_bias": True},           # the output bias integrates y_e at every hold
+        "0.6.0 law": {"gamma": 0.02, "projection": 0.05, "centre": "origin", "adapt_bias": True},  # the slow law before 0.7.0
     }
 
     def __init__(self, model, settings=None):
@@ -169,6 +198,9 @@ class NNMRAC(Controller):
         check_choice(self.name, "mode", st.mode, ("offline", "online", "both"))
         check_choice(self.name, "inputs", st.inputs, tuple(INPUTS))
         check_choice(self.name, "saturation", st.saturation, ("none", "freeze", "hedge"))
+        check_choice(self.name, "centre", st.centre, ("rest", "origin"))
+        if not isinstance(st.adapt_bias, bool):
+            raise SettingsError(f"{self.name}: setting 'adapt_bias' must be true or false, got {st.adapt_bias!r}")
         check_positive(self.name, gamma=st.gamma, hidden=st.hidden)
         check_nonnegative(self.name, normalise=st.normalise)
         if st.projection is not None:
@@ -200,7 +232,8 @@ class NNMRAC(Controller):
         self.saturated = False
 
     def hidden_output(self, xi: np.ndarray) -> np.ndarray:
-        return _hidden(self, One, xi)
+        """h at the scaled features xi (its command u_m read from xi, for the rest-line centring)."""
+        return _hidden(self, One, xi, float(xi[2]) * FEATURE_SCALES[2])
 
     def weight_rate(self, h: np.ndarray, y_e: float) -> np.ndarray:
         """Eq. (26) for u_nn = +w^T h and e = x - x_m: dw/dt = -Gamma h y_e (:func:`_weight_rate`)."""

@@ -67,11 +67,16 @@ def test_mrac_integral_law_decreases_lyapunov_function_on_matched_plant():
             assert increases > 1e-3 * v[0]
 
 
-def test_nn_online_law_step_decreases_lyapunov_27():
-    """One Euler step of eq. (26) on a matched case decreases V of eq. (27); the opposite sign does not."""
-    c = NNMRAC(NOMINAL, {"mode": "online", "gamma": 1.0})
+@pytest.mark.parametrize("adapt_bias", [True, False])
+def test_nn_online_law_step_decreases_lyapunov_27(adapt_bias):
+    """One Euler step of eq. (26) on a matched case decreases V of eq. (27); the opposite sign does not.
+    With the output bias not adapted (the robust default), the matched case is an ideal w* whose bias
+    is the fixed one (0)."""
+    c = NNMRAC(NOMINAL, {"mode": "online", "gamma": 1.0, "adapt_bias": adapt_bias})
     rng = np.random.default_rng(3)
     w_star = rng.normal(0, 0.3, len(c.w0))
+    if not adapt_bias:
+        w_star[-1] = 0.0
     x = np.array([0.05, -0.02, 0.8, 0.1])
     xm = np.array([0.0, 0.01, 1.0, 0.05])
     h = c.hidden_output(np.array([x[2], xm[2] - x[2], 2.0]) / np.array([2.0, 0.5, 2.0]))

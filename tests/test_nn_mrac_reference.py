@@ -3,9 +3,11 @@ Python loop over the published equations (the module docstring of controllers/nn
 NN-MRAC section of docs/controllers.md, the module docstring of controllers/reference_loop.py), on
 the linear plant at +30 % hydrodynamics, 20 s, one settings case at a time.
 
-    u = K_x0 x + K_u0 u_m + u_nn,   u_nn = w^T h,   h = [tanh(W1 xi + b1) - tanh(b1); 1]
+    u = K_x0 x + K_u0 u_m + u_nn,   u_nn = w^T h,   h = [tanh(W1 xi + b1) - tanh(W1 xi_rest + b1); 1]
     xi = [z, z_m - z, u_m] / [2, 0.5, 2]  (then [w, q, theta] / [0.3, 0.2, 0.3] with "paper+state")
-    dw/dt = -Gamma h y_e / (1 + normalise |h|^2),  y_e = B^T P (x - x_m)  (eq. 26, Euler over a sample)
+    xi_rest = [u_m, 0, u_m] / [2, 0.5, 2] (then [0, 0, 0]) with centre = "rest", 0 with "origin"
+    dw/dt = -Gamma h y_e / (1 + normalise |h|^2),  y_e = B^T P (x - x_m)  (eq. 26, Euler over a sample;
+    the output bias's entry 0 with adapt_bias = false)
     |w - w(0)| <= projection (radially), no adaptation while the fin saturates (saturation = "freeze")
     x_m+ = e^(A_m T) x_m + g_m u_m [+ g_B (u_sat - u)] [+ g_lag (delta - u_sat)],
     delta+ = u_sat + (delta - u_sat) e^(-T/tau)
@@ -44,12 +46,18 @@ SCALES = [2.0, 0.5, 2.0, 0.3, 0.2, 0.3]  # z, z_m - z, u_m, w, q, theta (nn_mrac
 P = {"variant": "paper"}  # the paper variant: its trained weights, Gamma = 1, projection 0.5
 CASES = {
     "robust (default)": {},
-    "robust, hedge at 5 deg": {"saturation": "hedge", "fin_limit_deg": 5.0},
+    "robust, hedge (shipped)": {"saturation": "hedge"},
+    "robust 0.6.0 law, hedge at 5 deg": {"saturation": "hedge", "fin_limit_deg": 5.0, "gamma": 0.02, "projection": 0.05,
+                                         "centre": "origin", "adapt_bias": True},  # (the new law does not saturate it)
+    "robust, 0.6.0 law": {"gamma": 0.02, "projection": 0.05, "centre": "origin", "adapt_bias": True},
+    "robust, origin centring, bias adapted": {"centre": "origin", "adapt_bias": True},
     "both, paper": {**P},
     "both, hedge": {**P, "saturation": "hedge"},
     "both, hedge at 5 deg": {**P, "saturation": "hedge", "fin_limit_deg": 5.0},
     "both, freeze at 6 deg": {**P, "saturation": "freeze", "fin_limit_deg": 6.0},
-    "online, freeze at 4 deg": {"mode": "online", "gamma": 5.0, "saturation": "freeze", "fin_limit_deg": 4.0},
+    "online, freeze at 4 deg": {"mode": "online", "gamma": 5.0, "saturation": "freeze", "fin_limit_deg": 4.0,
+                                "projection": 0.05, "centre": "origin", "adapt_bias": True},  # 0.6.0's robust law's
+    "online, freeze at 3 deg": {"mode": "online", "gamma": 5.0, "saturation": "freeze", "fin_limit_deg": 3.0},
     "online": {"mode": "online", "gamma": 5.0},
     "online, paper+state, projection 0.05": {"mode": "online", "inputs": "paper+state", "gamma": 5.0,
                                              "projection": 0.05, "hidden": 6, "seed": 3},
@@ -82,11 +90,14 @@ class Reference:
         xi = [z, xm[2] - z, um, w_, q, th][:self.n_in]
         xi = [xi[i] / SCALES[i] for i in range(self.n_in)]
         a = mv(self.W1, xi)
-        h = [math.tanh(a[i] + self.b1[i]) - math.tanh(self.b1[i]) for i in range(len(a))] + [1.0]
+        rest = [um, 0.0, um, 0.0, 0.0, 0.0][:self.n_in] if st.centre == "rest" else [0.0] * self.n_in
+        a0 = mv(self.W1, [rest[i] / SCALES[i] for i in range(self.n_in)])
+        h = [math.tanh(a[i] + self.b1[i]) - math.tanh(a0[i] + self.b1[i]) for i in range(len(a))] + [1.0]
         online = st.mode in ("online", "both")
         if online and not (st.saturation == "freeze" and self.saturated):
             n = 1.0 + st.normalise * sum(v * v for v in h)            # 1 without normalisation
-            w = [self.w[i] - T * st.gamma * h[i] * y / n for i in range(len(h))]   # eq. (26)
+            adapted = [1.0] * (len(h) - 1) + [1.0 if st.adapt_bias else 0.0]
+            w = [self.w[i] - T * st.gamma * adapted[i] * h[i] * y / n for i in range(len(h))]   # eq. (26)
             if st.projection is not None:
                 dw = [w[i] - self.w0[i] for i in range(len(w))]
                 norm = math.sqrt(sum(v * v for v in dw))

@@ -20,7 +20,7 @@ SHIPPED = {"saturation": "hedge"}  # scenarios/nn-mrac-step.toml
 
 def test_robust_rest_is_stable_with_a_tenth_of_a_second_of_delay_margin():
     """The real sampled loop (every controller state) at each hold, on the nonlinear plant's design
-    (prestero-appb): stable, >= 0.1 s of delay margin (measured 0.22-0.25 s). The paper variant
+    (prestero-appb): stable, >= 0.1 s of delay margin (measured 0.304-0.317 s; 0.218-0.254 s in 0.6.0). The paper variant
     keeps less than 0.02 s at every hold (unstable at 0 m: tests/test_margins.py). On the linear
     plant's design (Table 9.3) the robust variant does not hold this at 1 and 10 m (docs)."""
     design = "prestero-appb"
@@ -96,28 +96,67 @@ def _hold(settings, hold_m):
 def test_every_ablation_is_a_valid_setting():
     model = from_coefficients("prestero-appb")
     assert set(NNMRAC.ABLATIONS) >= {"no network", "no online law", "no projection", "no normalisation",
-                                     "no saturation hedge", "no lag hedge", "paper network"}
+                                     "no saturation hedge", "no lag hedge", "paper network", "origin centring",
+                                     "bias adapted", "0.6.0 law"}
     for settings in NNMRAC.ABLATIONS.values():
         make_controller("nn-mrac", model, settings)
 
 
-def test_network_online_law_and_projection_each_reject_the_sinusoid():
-    """Measured 0.27 m with all three; 0.81 without the trained network, 0.78 without the online law,
-    1.12 (and a saturated fin) without the projection."""
+def test_network_and_online_law_each_reject_the_sinusoid():
+    """Measured 0.364 m with both (0.274 with 0.6.0's law); 0.535 without the trained network, 0.793
+    without the online law."""
     full = _sine_hold_error({})
     assert full < 0.4
-    for name in ("no network", "no online law", "no projection"):
-        assert _sine_hold_error(NNMRAC.ABLATIONS[name]) > 1.8 * full, name
+    assert _sine_hold_error(NNMRAC.ABLATIONS["no network"]) > 1.3 * full
+    assert _sine_hold_error(NNMRAC.ABLATIONS["no online law"]) > 1.8 * full
 
 
-def test_rest_penalty_and_normalisation_keep_the_margin():
-    """The paper's weights (no rest penalty) under the robust law: unstable at every hold. Without
-    the normaliser: 0.008 s of delay margin at 10 m, against 0.218 s."""
+def test_rest_penalty_projection_centring_and_fixed_bias_keep_the_margin():
+    """At the holds of the real loop (0.304-0.317 s of delay margin with every ingredient): the paper's
+    weights (no rest penalty) are unstable at every hold; without the projection the law's weights
+    leave the rest unstable at 1 m (spectral radius 1.0039); with the hidden units centred at the
+    origin, not on the rest line, 0.007 s at 10 m; with the output bias adapted, 0.008 s at 0 m.
+    (The normaliser and the lag hedge, which kept margin under 0.6.0's law, no longer change the rest:
+    the online law does not enter it; docs/controllers.md, NN-MRAC, "Ablations".)"""
     assert _hold(NNMRAC.ABLATIONS["paper network"], 0.0).spectral_radius > 1.0
-    assert _hold({}, 10.0).delay_s > 0.2
-    assert _hold(NNMRAC.ABLATIONS["no normalisation"], 10.0).delay_s < 0.02
+    assert _hold({}, 10.0).delay_s > 0.3 and _hold({}, 0.0).delay_s > 0.3
+    assert _hold(NNMRAC.ABLATIONS["no projection"], 1.0).spectral_radius > 1.0
+    assert _hold(NNMRAC.ABLATIONS["origin centring"], 10.0).delay_s < 0.02
+    assert _hold(NNMRAC.ABLATIONS["bias adapted"], 0.0).delay_s < 0.02
 
 
-def test_lag_hedge_adds_delay_margin():
-    """0.218 s of delay margin at a 3 m hold with the lag hedge, 0.176 s without."""
-    assert _hold({}, 3.0).delay_s > _hold(NNMRAC.ABLATIONS["no lag hedge"], 3.0).delay_s + 0.03
+# --- holding depth on the nonlinear plant (docs/controllers.md, NN-MRAC, "Holding depth on the nonlinear plant") ---
+
+SEQUENCE = [[10.0, 2.0], [70.0, 0.0], [130.0, 2.0], [190.0, 4.0], [250.0, 2.0]]  # scripts/long_missions.py's
+
+
+def _hold_errors(settings=None):
+    """The 300 s step sequence of scripts/long_missions.py on the nonlinear plant at hydrodynamics
+    x0.7, x1, x1.3 (one batch): per scale, the largest |depth - command| (m) over the last 5 s of each
+    hold, and the fin reversals per second."""
+    from auv_sim.experiments.experiment import run_scenarios
+    from auv_sim.experiments.scenario import load
+
+    base = load("nn-mrac-step")
+    runs = run_scenarios([base.with_changes(scenario={"duration_s": 300.0}, plant={"scale": {"hydrodynamic": s}},
+                                            command={"kind": "sequence", "steps": SEQUENCE},
+                                            controller={"settings": {**base.controller.settings, **(settings or {})}})
+                          for s in (0.7, 1.0, 1.3)], with_margins=False)
+    out = []
+    for e in runs:
+        assert e.status == "ok", e.error
+        r = e.result
+        worst = max(float(np.abs(r["z"][w] - r["depth_cmd"][w]).max())
+                    for end in [t for t, _ in SEQUENCE[1:]] + [300.0]
+                    for w in [(r["t"] > end - 5.0) & (r["t"] <= end)])
+        out.append((worst, e.metrics.fin_reversals_per_s))
+    return out
+
+
+def test_robust_nn_mrac_holds_depth_on_the_nonlinear_plant_over_300_s():
+    """Holds 0, 2 and 4 m to within 2 cm at the end of every 60 s hold at x0.7, x1 and x1.3, without
+    chatter (measured 0.000 / 0.001 / 0.008 m, 0.22-0.36 reversals/s). 0.6.0's law (Gamma = 0.02,
+    projection 0.05, origin centring, the bias adapted) fell into a +-0.5 m cycle after the steps:
+    0.182 / 0.633 / 0.981 m (the "0.6.0 law" ablation, and the code before this test)."""
+    for scale, (worst, reversals) in zip((0.7, 1.0, 1.3), _hold_errors()):
+        assert worst <= 0.02 and reversals <= 0.5, (scale, worst, reversals)
