@@ -160,3 +160,23 @@ def test_json_figures_carry_six_significant_digits(exp):
     assert any(float(f"{v:.6g}") != v for v in exact.values() if math.isfinite(v))  # something was rounded
     again = metrics.metrics_from_json(rec["metrics"]).as_json()
     assert again == rec["metrics"]
+
+
+def test_chatter_is_the_controllers_own_command_not_a_disturbance_at_the_fin():
+    """LQR on the linear plant with 3.5 deg at 1.5 rad/s added at the fin: the fin command after the
+    disturbance (the controller's held command plus the sinusoid at each physics step, a sawtooth)
+    reverses at nearly every control period, past the chatter rule's 2/s (measured 18.9/s), the
+    controller's own command hardly (0.52/s). fin_reversals_per_s is the controller's figure (0.6.0
+    counted the fin command's, and so fails the last assert)."""
+    from auv_sim.experiments.scenario import Replace
+
+    sc = load("lqr-step").with_changes(
+        plant={"kind": "linear", "coefficients": "prestero-table-9.3", "design": "auto", "overrides": Replace(),
+               "start": "level"},
+        disturbance={"sine_amplitude_deg": 3.5, "sine_frequency_rad_s": 1.5, "sine_where": "fin"})
+    ex = run_scenario(sc, with_margins=False)
+    after_disturbance, _ = metrics.fin_chatter(ex.result["t"], ex.result["fin_cmd"])
+    own, _ = metrics.fin_chatter(ex.result["t"], ex.result["controller_cmd"])
+    print(f"reversals: fin command {after_disturbance:.2f}/s, controller's {own:.2f}/s, metric {ex.metrics.fin_reversals_per_s:.2f}/s")
+    assert after_disturbance > 2.0 and own < 0.1 * after_disturbance
+    assert ex.metrics.fin_reversals_per_s == own

@@ -122,8 +122,12 @@ def test_mrac_through_the_environment_is_auv_sim_run():
                         fin_cmd=h["fin_cmd"], roll=h["phi"], yaw=h["psi"],
                         drift=r.telemetry["gain_change_norm"])  # (the margins come from the run's telemetry)
     margins = [f.name for f in dataclasses.fields(metrics.RunMetrics)][-9:]  # the real and frozen-gain margins
-    ours = {k: v for k, v in m.as_dict().items() if k not in margins}
-    assert ours == {k: v for k, v in exp.metrics.as_dict().items() if k not in margins}
+    # chatter: the run's is its controller's command, which the plant's log holds one row later (its
+    # first row is the command before the first control sample); the suite scores the logged command
+    chatter = ["fin_reversals_per_s", "rms_fin_rate_deg_s"]
+    np.testing.assert_array_equal(h["fin_cmd"][1:], r["controller_cmd"][:-1])
+    ours = {k: v for k, v in m.as_dict().items() if k not in margins + chatter}
+    assert ours == {k: v for k, v in exp.metrics.as_dict().items() if k not in margins + chatter}
 
 
 def test_a_broach_ends_the_episode_with_discount_zero():

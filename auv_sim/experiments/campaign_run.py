@@ -34,7 +34,7 @@ def _row(campaign: Campaign, grid_index: int, episode: int, sc, values: dict, ex
         from .experiment import drift_history
         from .metrics import fin_chatter
 
-        row["fin_reversals_per_s"], row["rms_fin_rate_deg_s"] = fin_chatter(res["t"], res["fin_cmd"])
+        row["fin_reversals_per_s"], row["rms_fin_rate_deg_s"] = fin_chatter(res["t"], res["controller_cmd"])
         drift = drift_history(res.telemetry)
         row["max_gain_drift"] = float(np.nanmax(drift)) if drift is not None and np.isfinite(drift).any() else math.nan
     u = np.asarray(res["u"], dtype=float)  # the surge speed the episode really ran at (issue 17 item 6)

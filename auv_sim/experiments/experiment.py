@@ -241,7 +241,8 @@ def _finish(sc: Scenario, model, ctrl, plant, outcome, seconds: float, record_pa
     if status == "ok":
         m = metrics.compute(res["t"], res["z"], res["depth_cmd"], res["depth_ref"], res["fin"],
                             res.fin_limit_rad, res["theta"], step_time_s=sc.command.step_time_s,
-                            step_m=sc.command.final_m, fin_cmd=res["fin_cmd"], roll=res["phi"], yaw=res["psi"],
+                            step_m=sc.command.final_m, fin_cmd=res["fin_cmd"], controller_cmd=res["controller_cmd"],
+                            roll=res["phi"], yaw=res["psi"],
                             drift=drift_history(res.telemetry), margins=margins)
         if "z_est_m" in res.telemetry:
             from ..sensing.pipeline import estimation_metrics

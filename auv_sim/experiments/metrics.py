@@ -123,16 +123,18 @@ def fin_chatter(t, fin_cmd, hysteresis_rad: float = CHATTER_HYSTERESIS_RAD) -> t
 
 
 def compute(t, depth, command, reference, fin, fin_limit_rad, pitch, *, step_time_s=0.0, step_m=None,
-            band=0.02, fin_cmd=None, roll=None, yaw=None, drift=None,
+            band=0.02, fin_cmd=None, controller_cmd=None, roll=None, yaw=None, drift=None,
             margins=(math.nan,) * 9) -> RunMetrics:
     """Metrics over t >= step_time_s of depth against a step of ``step_m`` (depth, command and
     reference on one datum: the run's are depth changes from the start).
     A zero step (a depth hold) has no rise, overshoot or settling figures (NaN). The fin counts as
-    saturated while the actual fin or the command ``fin_cmd`` (rad) is at the limit. Chatter, roll,
+    saturated while the actual fin or the command ``fin_cmd`` (rad) is at the limit. Chatter is that of
+    ``controller_cmd``, the controller's own command (rad; default ``fin_cmd``): a disturbance added
+    at the fin moves ``fin_cmd`` and is not the controller's chatter. Chatter, roll,
     yaw (rad) and ``drift`` (an adaptive controller's |K - K(0)| history) are over the whole run.
     ``margins``: the last nine fields in order (fewer: the rest NaN)."""
     fin_cmd = fin if fin_cmd is None else fin_cmd
-    reversals, fin_rate = fin_chatter(t, fin_cmd)
+    reversals, fin_rate = fin_chatter(t, fin_cmd if controller_cmd is None else controller_cmd)
     roll_max = math.degrees(float(np.max(np.abs(roll)))) if roll is not None and len(roll) else math.nan
     yaw_max = (math.degrees(float(np.max(np.abs(np.unwrap(np.asarray(yaw)) - yaw[0]))))
                if yaw is not None and len(yaw) else math.nan)
