@@ -10,24 +10,13 @@ from __future__ import annotations
 
 import argparse
 
-import numpy as np
-
 from auv_sim.experiments.experiment import run_scenario
+from auv_sim.experiments.missions import hold_error
 from auv_sim.experiments.scenario import Replace, load
 
 STEPS = [[10.0, 2.0], [70.0, 0.0], [130.0, 2.0], [190.0, 4.0], [250.0, 2.0]]
+HOLD_WINDOW_S = 5.0  # the hold error: the largest |depth - command| over the last 5 s of each hold
 LINEAR = {"kind": "linear", "coefficients": "prestero-table-9.3", "design": "auto", "overrides": Replace()}
-
-
-def hold_error(r) -> float:
-    """Largest |depth - command| over the last 5 s before each command change (and the end), m."""
-    ends = [t for t, _ in STEPS[1:]] + [300.0]
-    worst = 0.0
-    for end in ends:
-        w = (r["t"] > end - 5.0) & (r["t"] <= end)
-        if w.any():
-            worst = max(worst, float(np.abs(r["z"][w] - r["depth_cmd"][w]).max()))
-    return worst
 
 
 def main() -> None:
@@ -50,7 +39,8 @@ def main() -> None:
                 if m is None:
                     print(f"| {name} | {plant} x{scale} | {e.status} at {r['t'][-1]:.0f} s | | | | | | | |", flush=True)
                     continue
-                print(f"| {name} | {plant} x{scale} | {e.status} | {hold_error(r):.3f} | {m.rms_cmd_error_m:.3f} | "
+                held = hold_error(r["t"], r["z"], r["depth_cmd"], window_s=HOLD_WINDOW_S)
+                print(f"| {name} | {plant} x{scale} | {e.status} | {held:.3f} | {m.rms_cmd_error_m:.3f} | "
                       f"{m.fin_reversals_per_s:.2f} | {m.max_gain_drift:.3f} | {m.worst_gain_margin:.3f} | "
                       f"{m.worst_phase_margin_deg:.1f} | {m.worst_delay_margin_s:.3f} |", flush=True)
     print("\n| controller | nominal nonlinear step: settle (s) | overshoot (%) | RMS vs command (m) | "

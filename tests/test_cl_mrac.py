@@ -282,12 +282,10 @@ def test_no_chatter_and_true_estimates_where_the_stack_is_stiff():
     finally:
         cl._law_step = law
     from auv_sim.experiments.metrics import fin_chatter
+    from auv_sim.experiments.missions import hold_error
 
     reversals, _ = fin_chatter(r["t"], r["controller_cmd"])
-    held = np.zeros(len(r["t"]), dtype=bool)
-    for end in [70.0, 130.0, 190.0, 250.0, 300.0]:
-        held |= (r["t"] > end - 5.0) & (r["t"] <= end)
-    hold = np.abs(r["z"] - r["depth_cmd"])[held].max()
+    hold = hold_error(r["t"], r["z"], r["depth_cmd"], window_s=5.0)
     err = np.abs(c.p - 1.0)
     print(f"largest T Gamma_c lambda_max {max(seen):.2f}; reversals {reversals:.3f}/s; estimates {c.p}; hold {hold:.4f} m")
     assert max(seen) > 2.0

@@ -135,6 +135,7 @@ def _hold_errors(settings=None):
     x0.7, x1, x1.3 (one batch): per scale, the largest |depth - command| (m) over the last 5 s of each
     hold, and the fin reversals per second."""
     from auv_sim.experiments.experiment import run_scenarios
+    from auv_sim.experiments.missions import hold_error
     from auv_sim.experiments.scenario import load
 
     base = load("nn-mrac-step")
@@ -146,10 +147,7 @@ def _hold_errors(settings=None):
     for e in runs:
         assert e.status == "ok", e.error
         r = e.result
-        worst = max(float(np.abs(r["z"][w] - r["depth_cmd"][w]).max())
-                    for end in [t for t, _ in SEQUENCE[1:]] + [300.0]
-                    for w in [(r["t"] > end - 5.0) & (r["t"] <= end)])
-        out.append((worst, e.metrics.fin_reversals_per_s))
+        out.append((hold_error(r["t"], r["z"], r["depth_cmd"], window_s=5.0), e.metrics.fin_reversals_per_s))
     return out
 
 
