@@ -262,7 +262,12 @@ def hold_point(ctrl, model, depth_m: float, *, fin=None, dt_s: float = 0.01, max
             break
         last = now
     p = np.concatenate((x_star, [0.0], np.zeros(delay_steps)))
-    c = ctrl.state_vector()
+    return _polish(ctrl, plant, p, ctrl.state_vector(), depth_m)
+
+
+def _polish(ctrl, plant: PlantPeriod, p: np.ndarray, c: np.ndarray, depth_m: float) -> HoldPoint:
+    """Newton's method (least squares: neutral modes make F - I singular) from (p, c) to a fixed
+    point of the whole loop at the held command ``depth_m``."""
     m = plant.size
     for _ in range(30):
         p1, c1, u = step(ctrl, plant, p, c, depth_m)
@@ -276,6 +281,23 @@ def hold_point(ctrl, model, depth_m: float, *, fin=None, dt_s: float = 0.01, max
     p1, c1, u = step(ctrl, plant, p, c, depth_m)
     res = float(np.max(np.abs(np.concatenate((p1 - p, c1 - c)))))
     return HoldPoint(p, c, float(depth_m), float(u), res)
+
+
+def reached_margins(ctrl, model, x: np.ndarray, fin_rad: float, depth_m: float, *, fin=None,
+                    dt_s: float = 0.01, grid: int = GRID) -> tuple[LoopMargins, HoldPoint]:
+    """The real loop's margins at the rest a run reached: the controller as it stands (its state
+    after the run, adapted weights and all), the design model's state ``x`` = [w, q, z, theta]
+    (z from the controller's datum) and fin angle, polished to the nearby fixed point at the held
+    ``depth_m``. :func:`hold_margins` instead reaches its rest by feeding the reset controller the
+    rest state while its reference model runs to the depth, a transient no run flies."""
+    from auv_sim.vehicle.actuator import FinConfig
+
+    fin = fin or FinConfig(limit_rad=model.fin_limit_rad)
+    ctrl = clone(ctrl)
+    plant = plant_period(model, ctrl.period_s, dt_s, fin.time_constant_s, 0)
+    hp = _polish(ctrl, plant, np.concatenate((np.asarray(x, dtype=float), [float(fin_rad)])),
+                 ctrl.state_vector(), depth_m)
+    return margins_at(clone(ctrl), plant, hp.p, hp.c, hp.r, grid), hp
 
 
 def hold_margins(ctrl, model, depth_m: float, *, fin=None, dt_s: float = 0.01, delay_steps: int = 0,

@@ -16,7 +16,7 @@ from auv_sim.vehicle import linear  # noqa: E402
 from auv_sim.controllers import make_controller  # noqa: E402
 from auv_sim.controllers.margins import loop, margins  # noqa: E402
 from auv_sim.controllers.sampled_loop import (clone, hold_margins, hold_point, margins as loop_margins,  # noqa: E402
-                                              open_loop, plant_period, spectrum)
+                                              open_loop, plant_period, reached_margins, spectrum)
 from auv_sim.vehicle.actuator import FinConfig  # noqa: E402
 
 
@@ -127,6 +127,27 @@ def test_delay_line_in_the_loop_spends_the_delay_margin():
     m0, m3 = loop_margins(a0, b0, c0, 0.02), loop_margins(a3, b3, c3, 0.02)
     assert m3.delay_s == pytest.approx(m0.delay_s - 0.03, abs=2e-3)
 
+
+
+@pytest.mark.parametrize("name", ["lqr", "pid"])
+def test_reached_rest_of_a_fixed_gain_loop_is_the_hold_procedures(name):
+    """A linear law's margins do not depend on its state: at the rest a 60 s run on the linear plant
+    reaches (2 m step), reached_margins gives hold_margins' figures at 2 m, and its fixed point is
+    the run's own state to 1 cm (LQR is 7 mm short at 60 s). Fails if the run's depth is given
+    from the plant's datum (15 m start) rather than the controller's."""
+    from auv_sim.experiments.closed_loop import run_closed_loop
+    from auv_sim.experiments.scenario import DepthCommand
+    from auv_sim.vehicle.linear_plant import LinearPlant
+
+    model = linear.from_coefficients("prestero-table-9.3")
+    c = make_controller(name, model)
+    r = run_closed_loop(LinearPlant(model), c, DepthCommand(kind="step", size_m=2.0, time_s=5.0), 60.0)
+    x = [r["w"][-1], r["q"][-1], r["z"][-1] - r["z"][0], r["theta"][-1]]
+    got, hp = reached_margins(c, model, x, r["fin"][-1], 2.0)
+    want, _ = hold_margins(make_controller(name, model), model, 2.0)
+    assert hp.residual < 1e-9 and np.max(np.abs(hp.p[:4] - x)) < 0.01
+    assert got.delay_s == pytest.approx(want.delay_s, rel=1e-6)
+    assert got.gain_lower == pytest.approx(want.gain_lower, rel=1e-6)
 
 def test_real_margins_differ_from_frozen_through_the_adaptive_terms():
     """MRAC. With its adaptive terms inert (alpha = beta = 1e-9, no bias) the real loop at a 3 m

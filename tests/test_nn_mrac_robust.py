@@ -22,7 +22,8 @@ def test_robust_rest_is_stable_with_a_tenth_of_a_second_of_delay_margin():
     """The real sampled loop (every controller state) at each hold, on the nonlinear plant's design
     (prestero-appb): stable, >= 0.1 s of delay margin (measured 0.304-0.317 s; 0.218-0.254 s in 0.6.0). The paper variant
     keeps less than 0.02 s at every hold (unstable at 0 m: tests/test_margins.py). On the linear
-    plant's design (Table 9.3) the robust variant does not hold this at 1 and 10 m (docs)."""
+    plant's design (Table 9.3) the rests this procedure builds are unstable at 1, 3 and 10 m; the
+    rests its missions reach are not (the next test)."""
     design = "prestero-appb"
     model = from_coefficients(design)
     for hold in HOLDS:
@@ -32,6 +33,38 @@ def test_robust_rest_is_stable_with_a_tenth_of_a_second_of_delay_margin():
         paper, _ = hold_margins(make_controller("nn-mrac", model, {**SHIPPED, "variant": "paper"}), model, hold)
         assert paper.delay_s < 0.02, (design, hold, paper)
 
+
+
+def _reached_rest_margins(settings):
+    """Table 9.3 design on its own linear plant: the real loop's delay margin (s) at the rest reached at
+    the end of each 60 s hold of the 300 s step sequence, the controller's adapted state as it stands."""
+    from auv_sim.controllers.sampled_loop import reached_margins
+    from auv_sim.experiments.closed_loop import run_closed_loop
+    from auv_sim.experiments.scenario import DepthCommand
+    from auv_sim.vehicle.linear_plant import LinearPlant
+
+    model = from_coefficients("prestero-table-9.3")
+    out = []
+    for end_s, hold_m in [(70.0, 2.0), (130.0, 0.0), (190.0, 2.0), (250.0, 4.0), (300.0, 2.0)]:
+        c = make_controller("nn-mrac", model, {**SHIPPED, **settings})
+        r = run_closed_loop(LinearPlant(model), c, DepthCommand(kind="sequence", steps=SEQUENCE), end_s)
+        x = [r["w"][-1], r["q"][-1], r["z"][-1] - r["z"][0], r["theta"][-1]]
+        m, hp = reached_margins(c, model, x, r["fin"][-1], hold_m)
+        assert hp.residual < 1e-9 and abs(x[2] - hold_m) < 0.01, (end_s, hp.residual, x)
+        out.append(float(m.delay_s))
+    return out
+
+
+def test_rests_reached_on_the_linear_missions_keep_margin_and_each_ingredient_buys_it():
+    """Where the hold procedure's rests fail (Table 9.3, weights pushed by a reference-model transient
+    no run flies), the rests the runs reach keep >= 0.1 s at every hold end (measured 0.376-0.381 s,
+    |w - w0| 0.014-0.020). With the output bias adapted they keep 0.020-0.030 s, and with origin
+    centring 0.000-0.185 s (the last hold's rest unstable): each of the two 0.7.0 ingredients buys it."""
+    shipped = _reached_rest_margins({})
+    print("reached-rest delay margins (s):", [round(d, 3) for d in shipped])
+    assert min(shipped) >= 0.1
+    assert max(_reached_rest_margins(NNMRAC.ABLATIONS["bias adapted"])) < 0.1
+    assert min(_reached_rest_margins(NNMRAC.ABLATIONS["origin centring"])) < 0.1
 
 def _meta(path):
     with np.load(path, allow_pickle=False) as blob:
