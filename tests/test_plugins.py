@@ -260,6 +260,33 @@ def test_a_failing_plugin_in_a_campaign_batch_stops_only_its_episodes(tmp_path):
     assert "plug-in 'bad.py:X': step() returned nan" in rows[0]["message"]
 
 
+
+def test_a_relative_plugin_in_a_campaign_grid_is_found_from_the_working_folder(tmp_path, monkeypatch):
+    """[grid] controller.name = ["sliding.py:Sliding"] beside the spec, run from there: the plug-in
+    flies every episode in spawned workers and in a later folder (the spec's working folder travels with
+    it), as the campaign's scenario paths are read. 0.6.0 looked for it beside the shipped base scenario
+    (auv_sim/experiments/scenarios/sliding.py) and refused the spec."""
+    from auv_sim.experiments import campaign as C
+    from auv_sim.experiments.campaign_replay import replay
+    from auv_sim.experiments.campaign_run import run_campaign
+    from auv_sim.experiments.campaign_store import Store
+
+    write_plugin(tmp_path / "case")
+    (tmp_path / "case" / "camp.toml").write_text(
+        '[campaign]\nname = "grid-plug"\nscenario = "pid-step"\nepisodes = 2\nduration_s = 20.0\n\n'
+        '[grid]\n"controller.name" = ["sliding.py:Sliding", "pid"]\n')
+    monkeypatch.chdir(tmp_path / "case")
+    camp = C.load_campaign("camp.toml")
+    monkeypatch.chdir(tmp_path)  # the workers and the run start elsewhere
+    run_campaign(camp, tmp_path / "store", workers=2, chunk=1, progress=False)
+    rows = Store(tmp_path / "store").table().to_pylist()
+    plug = [r for r in rows if r["grid.controller.name"] == "sliding.py:Sliding"]  # the grid's value as written
+    assert len(plug) == 2 and all(r["controller"] == f"{tmp_path / 'case' / 'sliding.py'}:Sliding" for r in plug)
+    assert {r["status"] for r in rows} <= {"ok", "not-settled"}
+    assert replay(tmp_path / "store", 1, 0) == 0  # from elsewhere too: the store keeps the working folder
+    with pytest.raises(C.CampaignError, match="no such file"):
+        C.load_campaign(tmp_path / "case" / "camp.toml")  # read from tmp_path: no sliding.py there
+
 def test_a_batched_step_is_used_and_checked(tmp_path):
     """A plug-in's step_batch runs the batch (counted), and gives what single steps give."""
     source = CONTROLLER + textwrap.dedent('''

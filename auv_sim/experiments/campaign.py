@@ -83,6 +83,9 @@ class Campaign:
     text: str = field(default="", repr=False)
     # aggregate -> bound (read-only, experiments/requirements.py); the rows do not depend on it
     requirements: Mapping[str, Mapping[str, float]] = field(default_factory=FrozenTable)
+    # the working folder the spec was read in: a relative plug-in file in [grid] or [vary]
+    # controller.name is found from it, as the campaign's scenario paths are (and in every worker)
+    workdir: Path = field(default_factory=Path.cwd, repr=False, compare=False)
 
     @property
     def spec_digest(self) -> str:
@@ -150,6 +153,10 @@ class Campaign:
         if self.duration_s is not None:
             changes["scenario"]["duration_s"] = self.duration_s
         for key, v in values.items():
+            if key == "controller.name" and isinstance(v, str):
+                from auv_sim.controllers.plugins import absolute
+
+                v = absolute(v, self.workdir)
             if not campaign_faults.is_fault_key(key):
                 changes = merged(changes, _nested(key, v))
         b = _base(base)
@@ -274,7 +281,9 @@ def load_campaign(name_or_path: "str | Path") -> Campaign:
     return parse(doc, p, p.read_text(encoding="utf-8"))
 
 
-def parse(doc: dict, path: Path | None = None, text: str = "") -> Campaign:
+def parse(doc: dict, path: Path | None = None, text: str = "", workdir: Path | None = None) -> Campaign:
+    """The checked Campaign of a decoded spec; ``workdir`` (default: the working folder) is where
+    its relative plug-in files are found (a store passes the folder its run was started in)."""
     where = str(path) if path else "<campaign>"
     unknown = sorted(set(doc) - {"campaign", "vary", "grid", "requirements"})
     if unknown:
@@ -335,7 +344,7 @@ def parse(doc: dict, path: Path | None = None, text: str = "") -> Campaign:
             raise CampaignError(f"{where}: [grid] {key} lists {dup!r} more than once")
         _check_one_kind(f"{where}: [grid] {key}", values)
     c = Campaign(name, scenario, episodes, seed, float(duration) if duration is not None else None,
-                 copy.deepcopy(vary), copy.deepcopy(grid), path, text, requirements)
+                 copy.deepcopy(vary), copy.deepcopy(grid), path, text, requirements, Path(workdir or Path.cwd()))
     _check_space(c, where)
     campaign_faults.check(where, vary, grid, [_base(b).raw for b in c.bases], CampaignError)
     campaign_faults.check_draws(c, where, _extremes, CampaignError)

@@ -62,7 +62,8 @@ class Store:
                 warn(f"{spec_path}: damaged or edited since the campaign ran; restored from {campaign.path}")
             write_text(spec_path, campaign.text)
             write_text(meta_path, json.dumps({"name": campaign.name, "digest": campaign.digest, "version": VERSION,
-                                              "spec": str(campaign.path), "inputs": campaign.inputs}, indent=2))
+                                              "spec": str(campaign.path), "workdir": str(campaign.workdir),
+                                              "inputs": campaign.inputs}, indent=2))
         self.parts.mkdir(exist_ok=True)
 
     def _meta(self) -> dict:
@@ -86,7 +87,8 @@ class Store:
             raise CampaignError(f"{self.folder}: no campaign here (spec.toml missing)")
         meta = self._meta()
         doc, _ = read_named(spec, self.folder, "campaign spec", CampaignError)
-        c = parse(doc, spec, spec.read_text(encoding="utf-8"))
+        workdir = meta.get("workdir")  # where the run was started: its relative plug-in files (since 0.7.0)
+        c = parse(doc, spec, spec.read_text(encoding="utf-8"), Path(workdir) if isinstance(workdir, str) else None)
         stored = meta.get("inputs")
         if not isinstance(stored, dict):  # a store of auv-sim 0.3.0: its rows cannot be tied to inputs
             self.changed = [f"the inputs, unrecorded by auv-sim {meta.get('version', '?')}"]
