@@ -178,6 +178,40 @@ def test_a_damaged_cached_library_is_rebuilt(built_cache, tmp_path, damage):
     assert not list(cache.glob(".*part*"))  # the build left no temporary behind
 
 
+
+SENSE_PROBE = "from auv_sim.sensing import native_sense; print(native_sense.available())"
+
+
+@pytest.mark.parametrize("damage", ["truncated", "empty", "garbage", "no record"])
+def test_a_damaged_cached_sensing_library_is_rebuilt(tmp_path, damage):
+    """The sensing C step's cached library (sensing/native_sense.py) is held to the native plant's
+    record: before 0.7.0 a damaged file was trusted, so a truncated one could kill a run (SIGBUS) and
+    an empty one meant NumPy for good. Now it is rebuilt and the C step is available again."""
+    env = {**os.environ, "AUV_SIM_CACHE": str(tmp_path), "MUJOCO_GL": "disable"}
+
+    def sense_probe():
+        return subprocess.run([sys.executable, "-c", SENSE_PROBE], env=env, capture_output=True, text=True,
+                              timeout=120, cwd=ROOT)
+
+    first = sense_probe()
+    assert first.returncode == 0 and first.stdout.strip() == "None", first.stdout + first.stderr
+    (lib,) = tmp_path.glob("sense_native-*.so")
+    good = lib.read_bytes()
+    record = lib.with_name(lib.name + ".json")
+    if damage == "truncated":
+        lib.write_bytes(good[:len(good) // 3])
+    elif damage == "empty":
+        lib.write_bytes(b"")
+    elif damage == "garbage":
+        lib.write_bytes(bytes(range(256)) * (len(good) // 256))
+    else:
+        record.unlink()
+    assert native.cache_problem(lib) is not None
+    again = sense_probe()
+    assert again.returncode == 0 and again.stdout.strip() == "None", again.stdout + again.stderr
+    assert native.cache_problem(lib) is None and lib.read_bytes() == good
+    assert not list(tmp_path.glob(".*part*"))
+
 # -- design: tracebacks and quiet caps ------------------------------------------------------------
 @pytest.mark.parametrize("argv, message", [
     (["--step", "1e6"], "design: --step 1e.06.*no reference model within the limits.*1e.06 m step"),

@@ -38,11 +38,11 @@ class _Ctx(ctypes.Structure):
 @functools.lru_cache(maxsize=1)
 def _library():
     """The compiled library, or the reason there is none (a string)."""
-    from ..vehicle.native import NativeUnavailable, _compiler
+    from ..vehicle.native import NativeUnavailable, _commit, _compiler, cache_problem
 
     key = hashlib.sha256(SOURCE.read_bytes() + " ".join(CFLAGS).encode() + sys.platform.encode()).hexdigest()[:16]
     out = cache_dir() / f"sense_native-{key}.so"
-    if not out.is_file():
+    if cache_problem(out) is not None:  # missing, or not what its record says (damaged): built again
         try:
             cc = _compiler()
         except NativeUnavailable as e:
@@ -58,7 +58,11 @@ def _library():
         if res.returncode != 0:
             tmp.unlink(missing_ok=True)
             return f"compiling {SOURCE.name} failed: {res.stderr.strip()[:300]}"
-        os.replace(tmp, out)
+        try:
+            _commit(tmp, out)  # synced, with its record, renamed into place (as the native plant's)
+        except OSError as e:
+            tmp.unlink(missing_ok=True)
+            return f"cannot write {out}: {e.strerror or e}"
     try:
         lib = ctypes.CDLL(str(out))
     except OSError as e:
