@@ -22,7 +22,7 @@ error decays exponentially with no persistent excitation, and at a hold (Y = 0) 
 p^ where it converged. Discretised per control period T: the predictor's term by Euler, the stack's
 by backward Euler, p+ = (I + T Gamma_c Omega)^-1 (p^ - T Gamma Y^T P x~ + T Gamma_c sum_j Y_j^T d_j),
 which contracts p~ for any T Gamma_c Omega; forward Euler diverges once T Gamma_c lambda_max(Omega)
-> 2, and the Table 9.3 set's stack reaches 2.49 on a 2 m step (the estimates then flipped between
+> 2, and the Table 9.3 set's stack reaches 2.48 on a 2 m step (the estimates then flipped between
 their bounds every period: 0.6.0's chatter, docs/controllers.md). Projection: each factor kept in
 [bounds] (a clip after each step).
 A point is recorded when it is new enough, |Y - Y_last|^2 / |Y| >= ``novelty`` (Chowdhary &

@@ -2,8 +2,9 @@
 
 u = K_x0 x + K_u0 u_m + u_nn,   u_nn = w^T h(xi),   h = [tanh(W1 xi + b1) - tanh(W1 xi_rest + b1); 1]
 centred on the rest line (centre = "rest", the robust default): xi_rest = xi at x = [0, 0, u_m, 0],
-z_m = u_m, so the hidden units vanish at every hold, whatever the weights; centre = "origin" (the
-paper variant) takes xi_rest = 0: u_nn = 0 only at rest at the datum.
+z_m = u_m, so the hidden units vanish at every hold, whatever the weights (with ``inputs = "paper+state"``
+only where the hold has w = q = theta = 0, as on the design model; a trimmed pitch is not on that
+line); centre = "origin" (the paper variant) takes xi_rest = 0: u_nn = 0 only at rest at the datum.
 K_x0 = B°(A_m - A), K_u0 = B° B_m are the ideal MRAC gains of the reference model (the MRAC's K(0)).
 xi is the paper's input vector [y, y_e, u_m] = [z, z_m - z, u_m] (scaled), optionally followed by
 the state [w, q, theta] (``inputs = "paper+state"``). The paper's network outputs the stern-plane

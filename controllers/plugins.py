@@ -106,6 +106,15 @@ def absolute(name: str, base_dir: "str | Path | None") -> str:
     return f"{(Path(base_dir) / Path(path).expanduser()).resolve()}:{cls}"
 
 
+def plugin_file(name: str, base_dir: "str | Path | None") -> Path | None:
+    """The file a file plug-in ``name`` ("path/to/file.py:Class") loads, relative paths from
+    ``base_dir`` (the working folder where None); None for a registered name or a module."""
+    path, sep, _ = name.rpartition(":") if isinstance(name, str) else ("", "", "")
+    if not sep or not _is_path(path):
+        return None
+    return Path(absolute(name, base_dir or Path.cwd()).rpartition(":")[0])
+
+
 def _is_path(text: str) -> bool:
     return text.endswith(".py") or "/" in text or "\\" in text
 

@@ -284,19 +284,19 @@ def _polish(ctrl, plant: PlantPeriod, p: np.ndarray, c: np.ndarray, depth_m: flo
 
 
 def reached_margins(ctrl, model, x: np.ndarray, fin_rad: float, depth_m: float, *, fin=None,
-                    dt_s: float = 0.01, grid: int = GRID) -> tuple[LoopMargins, HoldPoint]:
+                    dt_s: float = 0.01, delay_steps: int = 0, grid: int = GRID) -> tuple[LoopMargins, HoldPoint]:
     """The real loop's margins at the rest a run reached: the controller as it stands (its state
     after the run, adapted weights and all), the design model's state ``x`` = [w, q, z, theta]
-    (z from the controller's datum) and fin angle, polished to the nearby fixed point at the held
-    ``depth_m``. :func:`hold_margins` instead reaches its rest by feeding the reset controller the
+    (z from the controller's datum) and fin angle (``delay_steps`` of fin-command delay, full of the
+    held command after the polish), polished to the nearby fixed point at the held ``depth_m``. :func:`hold_margins` instead reaches its rest by feeding the reset controller the
     rest state while its reference model runs to the depth, a transient no run flies."""
     from auv_sim.vehicle.actuator import FinConfig
 
     fin = fin or FinConfig(limit_rad=model.fin_limit_rad)
     ctrl = clone(ctrl)
-    plant = plant_period(model, ctrl.period_s, dt_s, fin.time_constant_s, 0)
-    hp = _polish(ctrl, plant, np.concatenate((np.asarray(x, dtype=float), [float(fin_rad)])),
-                 ctrl.state_vector(), depth_m)
+    plant = plant_period(model, ctrl.period_s, dt_s, fin.time_constant_s, delay_steps)
+    p = np.concatenate((np.asarray(x, dtype=float), [float(fin_rad)], np.full(delay_steps, float(fin_rad))))
+    hp = _polish(ctrl, plant, p, ctrl.state_vector(), depth_m)
     return margins_at(clone(ctrl), plant, hp.p, hp.c, hp.r, grid), hp
 
 

@@ -148,6 +148,10 @@ def test_reached_rest_of_a_fixed_gain_loop_is_the_hold_procedures(name):
     assert hp.residual < 1e-9 and np.max(np.abs(hp.p[:4] - x)) < 0.01
     assert got.delay_s == pytest.approx(want.delay_s, rel=1e-6)
     assert got.gain_lower == pytest.approx(want.gain_lower, rel=1e-6)
+    delayed, _ = reached_margins(c, model, x, r["fin"][-1], 2.0, delay_steps=3)  # 30 ms of fin-command delay
+    assert delayed.delay_s == pytest.approx(hold_margins(make_controller(name, model), model, 2.0,
+                                                         delay_steps=3)[0].delay_s, rel=1e-6)
+    assert delayed.delay_s < got.delay_s - 0.02
 
 def test_real_margins_differ_from_frozen_through_the_adaptive_terms():
     """MRAC. With its adaptive terms inert (alpha = beta = 1e-9, no bias) the real loop at a 3 m

@@ -264,7 +264,8 @@ def test_a_failing_plugin_in_a_campaign_batch_stops_only_its_episodes(tmp_path):
 def test_a_relative_plugin_in_a_campaign_grid_is_found_from_the_working_folder(tmp_path, monkeypatch):
     """[grid] controller.name = ["sliding.py:Sliding"] beside the spec, run from there: the plug-in
     flies every episode in spawned workers and in a later folder (the spec's working folder travels with
-    it), as the campaign's scenario paths are read. 0.6.0 looked for it beside the shipped base scenario
+    it); started from a folder with another sliding.py, the same spec is refused on resume, naming the
+    plug-in files. 0.6.0 looked for it beside the shipped base scenario
     (auv_sim/experiments/scenarios/sliding.py) and refused the spec."""
     from auv_sim.experiments import campaign as C
     from auv_sim.experiments.campaign_replay import replay
@@ -286,6 +287,14 @@ def test_a_relative_plugin_in_a_campaign_grid_is_found_from_the_working_folder(t
     assert replay(tmp_path / "store", 1, 0) == 0  # from elsewhere too: the store keeps the working folder
     with pytest.raises(C.CampaignError, match="no such file"):
         C.load_campaign(tmp_path / "case" / "camp.toml")  # read from tmp_path: no sliding.py there
+    # the same spec started from a folder with another sliding.py: its rows would differ, so the
+    # store refuses it by name (the plug-in file is one of the inputs a store's rows depend on)
+    write_plugin(tmp_path / "other")
+    monkeypatch.chdir(tmp_path / "other")
+    elsewhere = C.load_campaign(tmp_path / "case" / "camp.toml")
+    with pytest.raises(C.CampaignError, match=f"changed: plug-in {tmp_path / 'case' / 'sliding.py'}, "
+                                              f"plug-in {tmp_path / 'other' / 'sliding.py'}"):
+        run_campaign(elsewhere, tmp_path / "store", workers=1, chunk=1, progress=False)
 
 def test_a_batched_step_is_used_and_checked(tmp_path):
     """A plug-in's step_batch runs the batch (counted), and gives what single steps give."""

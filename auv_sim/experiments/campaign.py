@@ -84,7 +84,8 @@ class Campaign:
     # aggregate -> bound (read-only, experiments/requirements.py); the rows do not depend on it
     requirements: Mapping[str, Mapping[str, float]] = field(default_factory=FrozenTable)
     # the working folder the spec was read in: a relative plug-in file in [grid] or [vary]
-    # controller.name is found from it, as the campaign's scenario paths are (and in every worker)
+    # controller.name is found from it, in every worker and on resume, report and replay (a relative
+    # base scenario path is read from the current folder at each use)
     workdir: Path = field(default_factory=Path.cwd, repr=False, compare=False)
 
     @property
@@ -224,11 +225,19 @@ def input_digests(c: Campaign) -> dict[str, str]:
     from auv_sim.controllers.nn_mrac import WEIGHTS_DIR
 
     weights.update(str(w) for w in WEIGHTS_DIR.glob("*.npz"))
+    from auv_sim.controllers.plugins import plugin_file
+
+    # file plug-ins, by where they load from: a base scenario's from its folder, a [grid] / [vary] one
+    # from the campaign's working folder (a resume elsewhere, or an edited file, changes the rows)
+    plugins = {f for f in (plugin_file(_base(b).controller.name, _base(b).path.parent if _base(b).path else None)
+                           for b in c.bases) if f is not None}
     for key, values in [*c.grid.items(), *((k, d["choice"]) for k, d in c.vary.items() if "choice" in d)]:
         if key in ("plant.coefficients", "plant.design"):
             sets.update(v for v in values if isinstance(v, str) and v != "auto")
         elif key == "controller.settings.weights":
             weights.update(v for v in values if isinstance(v, str))
+        elif key == "controller.name":
+            plugins.update(f for f in (plugin_file(v, c.workdir) for v in values if isinstance(v, str)) if f)
     if held:  # a scaled plant now holds its speed: rows differ from those of constant thrust
         out["thrust"] = "speed held"
     for name in sorted(sets):
@@ -239,6 +248,11 @@ def input_digests(c: Campaign) -> dict[str, str]:
             out[f"weights {Path(w).name}"] = hashlib.sha256(Path(w).read_bytes()).hexdigest()[:16]
         except OSError:
             out[f"weights {Path(w).name}"] = "missing"
+    for f in sorted(plugins):
+        try:
+            out[f"plug-in {f}"] = hashlib.sha256(f.read_bytes()).hexdigest()[:16]
+        except OSError:
+            out[f"plug-in {f}"] = "missing"
     return out
 
 

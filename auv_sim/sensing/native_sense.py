@@ -40,7 +40,12 @@ def _library():
     """The compiled library, or the reason there is none (a string)."""
     from ..vehicle.native import NativeUnavailable, _commit, _compiler, cache_problem
 
-    key = hashlib.sha256(SOURCE.read_bytes() + " ".join(CFLAGS).encode() + sys.platform.encode()).hexdigest()[:16]
+    import mujoco
+
+    # the MuJoCo version only because the shared record (native.cache_problem) holds it: two environments
+    # with different MuJoCo sharing one cache keep a library each instead of rebuilding in turn
+    key = hashlib.sha256(SOURCE.read_bytes() + " ".join(CFLAGS).encode() + sys.platform.encode()
+                         + mujoco.__version__.encode()).hexdigest()[:16]
     out = cache_dir() / f"sense_native-{key}.so"
     if cache_problem(out) is not None:  # missing, or not what its record says (damaged): built again
         try:

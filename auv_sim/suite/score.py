@@ -25,8 +25,8 @@ TERMS = (
     ("rms_cmd_error_m", 1.0),           # RMS (depth - command) from the first command change on
     ("steady_state_error_m", 0.1),      # mean |depth - command| over the last 10 % of the window
     ("rms_fin_deg", 10.0),              # fin effort
-    ("fin_reversals_per_s", 1.0),       # chatter: direction reversals of the commanded fin
-    ("rms_fin_rate_deg_s", 100.0),      # chatter: RMS rate of the commanded fin
+    ("fin_reversals_per_s", 1.0),       # chatter: direction reversals of the logged fin command
+    ("rms_fin_rate_deg_s", 100.0),      # chatter: RMS rate of the logged fin command (a fin sinusoid included)
 )
 
 

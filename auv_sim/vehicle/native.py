@@ -141,11 +141,15 @@ def _commit(tmp: Path, out: Path) -> None:
     import json
 
     rec_tmp = tmp.with_name(tmp.name + ".json")
-    rec_tmp.write_text(json.dumps(_record(tmp)), encoding="utf-8")
-    for f in (tmp, rec_tmp):
-        sync_file(f)
-    os.replace(tmp, out)
-    os.replace(rec_tmp, _record_path(out))
+    try:
+        rec_tmp.write_text(json.dumps(_record(tmp)), encoding="utf-8")
+        for f in (tmp, rec_tmp):
+            sync_file(f)
+        os.replace(tmp, out)
+        os.replace(rec_tmp, _record_path(out))
+    except OSError:
+        rec_tmp.unlink(missing_ok=True)  # the caller removes tmp; nothing half-written stays
+        raise
     sync_folder(out.parent)
 
 
