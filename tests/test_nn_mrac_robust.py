@@ -112,6 +112,21 @@ def test_robust_nn_mrac_short_missions_on_the_nonlinear_plant(mission):
     assert r.ok, r
 
 
+def test_robust_nn_mrac_flies_the_linear_plants_ramps_where_the_paper_network_does_not():
+    """Issue 17: trained on +2 m steps only, the paper's network failed both 0.1 m/s ramps on the linear
+    plants. The robust weights (trained on ramps both ways and 5 m moves) fly both 300 s ramps on the
+    linear Table 9.3 plant (0.02-0.05 reversals/s, holds to 0.000 m), and the step sequence behind the
+    pitch governor; the paper variant leaves the envelope on the climbing ramp, governor or not."""
+    from auv_sim.experiments.study import PLANTS
+
+    linear = PLANTS["linear"]
+    for mission in ("ramp-down", "ramp-up"):
+        r = run_mission("nn-mrac-step", mission, 300.0, plant=linear)
+        assert r.ok, r
+    assert run_mission("nn-mrac-step", "steps", 300.0, plant=linear, governor="pitch").ok
+    assert run_mission("nn-mrac-paper-step", "ramp-up", 300.0, plant=linear, governor="pitch").status == "left-envelope"
+
+
 # --- ablations: each documented benefit vanishes with its ingredient (docs/controllers.md, NN-MRAC) ---
 
 def _sine_hold_error(settings):

@@ -1,8 +1,8 @@
 """Held-out 300 s missions (issue 17, item 6): steps of +3, -4, +5 and -3 m, ramps of 0.1 m/s both
 ways, and the paper's sinusoid, on a controller's step scenario; judged on the envelope and chatter.
 
-Used by scripts/nn_mrac_missions.py (the full 300 s) and tests/test_nn_mrac_missions.py (shorter
-versions in CI). Depths are relative to the start (15 m by default), so every mission stays below
+Used by scripts/nn_mrac_missions.py (the full 300 s) and tests/test_nn_mrac_robust.py (shorter
+versions in CI, and the linear plant's ramps in full). Depths are relative to the start (15 m by default), so every mission stays below
 the surface and above the rated depth.
 """
 
@@ -57,8 +57,10 @@ def hold_error(t: np.ndarray, z: np.ndarray, cmd: np.ndarray, window_s: float = 
 
 
 def run_mission(scenario: str, mission: str, duration_s: float = 300.0, settings: dict | None = None,
-                plant: dict | None = None) -> MissionResult:
-    """Run ``mission`` on ``scenario`` (a step scenario's plant and controller) for ``duration_s``."""
+                plant: dict | None = None, governor: str | None = None) -> MissionResult:
+    """Run ``mission`` on ``scenario`` (a step scenario's plant and controller) for ``duration_s``;
+    ``plant``: changes to its [plant] (``study.PLANTS["linear"]``: the linear Table 9.3 plant),
+    ``governor``: its [controller] governor ("pitch": the 25 deg pitch-command governor)."""
     if mission not in MISSIONS:
         raise ValueError(f"mission {mission!r} unknown; known: {', '.join(MISSIONS)}")
     command, disturbance = MISSIONS[mission]
@@ -66,8 +68,9 @@ def run_mission(scenario: str, mission: str, duration_s: float = 300.0, settings
         command = {**command, "steps": [s for s in command["steps"] if s[0] < duration_s]}
     sc = load(scenario)
     changes = {"scenario": {"duration_s": duration_s}, "command": command, "disturbance": disturbance}
-    if settings:
-        changes["controller"] = {"settings": settings}
+    if settings or governor:
+        changes["controller"] = {**({"settings": settings} if settings else {}),
+                                 **({"governor": governor} if governor else {})}
     if plant:
         changes["plant"] = plant
     exp = run_scenario(sc.with_changes(**changes))
