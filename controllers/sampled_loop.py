@@ -288,8 +288,9 @@ def reached_margins(ctrl, model, x: np.ndarray, fin_rad: float, depth_m: float, 
     """The real loop's margins at the rest a run reached: the controller as it stands (its state
     after the run, adapted weights and all), the design model's state ``x`` = [w, q, z, theta]
     (z from the controller's datum) and fin angle (``delay_steps`` of fin-command delay, full of the
-    held command after the polish), polished to the nearby fixed point at the held ``depth_m``. :func:`hold_margins` instead reaches its rest by feeding the reset controller the
-    rest state while its reference model runs to the depth, a transient no run flies."""
+    held command after the polish), polished to the nearby fixed point at the held ``depth_m``.
+    :func:`hold_margins` instead reaches its rest by feeding the reset controller the rest state
+    while its reference model runs to the depth, a transient no run flies."""
     from auv_sim.vehicle.actuator import FinConfig
 
     fin = fin or FinConfig(limit_rad=model.fin_limit_rad)

@@ -30,7 +30,7 @@ class RunMetrics:
     peak_pitch_deg: float
     rms_cmd_error_m: float = math.nan       # RMS (depth - command): the headline tracking figure
     fin_reversals_per_s: float = math.nan   # direction reversals of the controller's command (moves > 0.05 deg)
-    rms_fin_rate_deg_s: float = math.nan    # RMS rate of the controller's command (both: of fin_cmd where only it is given)
+    rms_fin_rate_deg_s: float = math.nan    # RMS rate of the controller's command (both: fin_cmd's where only it is given)
     max_roll_deg: float = math.nan          # largest |roll|
     max_yaw_deg: float = math.nan           # largest |heading - initial heading|
     max_gain_drift: float = math.nan        # adaptive controllers: largest |K - K(0)| (2-norm), or |w - w(0)|

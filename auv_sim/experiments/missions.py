@@ -2,8 +2,8 @@
 ways, and the paper's sinusoid, on a controller's step scenario; judged on the envelope and chatter.
 
 Used by scripts/nn_mrac_missions.py (the full 300 s) and tests/test_nn_mrac_robust.py (shorter
-versions in CI, and the linear plant's ramps in full). Depths are relative to the start (15 m by default), so every mission stays below
-the surface and above the rated depth.
+versions in CI, and the linear plant's ramps in full). Depths are relative to the start (15 m by
+default), so every mission stays below the surface and above the rated depth.
 """
 
 from __future__ import annotations
