@@ -133,10 +133,27 @@ PROBE = ("import warnings; warnings.simplefilter('error');"
          "print(p.backend, round(p.step(0.0, 50).z, 9))")
 
 
-def probe(cache: Path) -> subprocess.CompletedProcess:
+def probe(cache: Path, code: str = PROBE) -> subprocess.CompletedProcess:
     env = {**os.environ, "AUV_SIM_CACHE": str(cache), "MUJOCO_GL": "disable"}
-    return subprocess.run([sys.executable, "-c", PROBE], env=env, capture_output=True, text=True, timeout=120,
+    return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120,
                           cwd=ROOT)
+
+
+def damage_library(lib: Path, damage: str) -> bytes:
+    """Damage a cached library (or its record) one way; returns its sound bytes."""
+    record = lib.with_name(lib.name + ".json")
+    good = lib.read_bytes()
+    if damage == "truncated":
+        lib.write_bytes(good[:len(good) // 3])
+    elif damage == "empty":
+        lib.write_bytes(b"")
+    elif damage == "garbage":
+        lib.write_bytes(bytes(range(256)) * (len(good) // 256))
+    elif damage == "no record":
+        record.unlink()
+    else:  # "other mujoco"
+        record.write_text(json.dumps({**json.loads(record.read_text()), "mujoco": "0.0.1"}))
+    return good
 
 
 @pytest.fixture(scope="module")
@@ -158,25 +175,13 @@ def test_a_damaged_cached_library_is_rebuilt(built_cache, tmp_path, damage):
     cache = tmp_path / "cache"
     shutil.copytree(good_cache, cache)
     (lib,) = cache.glob("*.so")
-    record = lib.with_name(lib.name + ".json")
-    good = lib.read_bytes()
-    if damage == "truncated":
-        lib.write_bytes(good[:len(good) // 3])
-    elif damage == "empty":
-        lib.write_bytes(b"")
-    elif damage == "garbage":
-        lib.write_bytes(bytes(range(256)) * (len(good) // 256))
-    elif damage == "no record":
-        record.unlink()
-    else:
-        record.write_text(json.dumps({**json.loads(record.read_text()), "mujoco": "0.0.1"}))
+    good = damage_library(lib, damage)
     assert native.cache_problem(lib) is not None
     res = probe(cache)
     assert res.returncode == 0, res.stderr
     assert res.stdout == good_out and res.stdout.startswith("native ")
     assert native.cache_problem(lib) is None and lib.read_bytes() == good
     assert not list(cache.glob(".*part*"))  # the build left no temporary behind
-
 
 
 SENSE_PROBE = "from auv_sim.sensing import native_sense; print(native_sense.available())"
@@ -187,30 +192,16 @@ def test_a_damaged_cached_sensing_library_is_rebuilt(tmp_path, damage):
     """The sensing C step's cached library (sensing/native_sense.py) is held to the native plant's
     record: before 0.7.0 a damaged file was trusted, so a truncated one could kill a run (SIGBUS) and
     an empty one meant NumPy for good. Now it is rebuilt and the C step is available again."""
-    env = {**os.environ, "AUV_SIM_CACHE": str(tmp_path), "MUJOCO_GL": "disable"}
-
-    def sense_probe():
-        return subprocess.run([sys.executable, "-c", SENSE_PROBE], env=env, capture_output=True, text=True,
-                              timeout=120, cwd=ROOT)
-
-    first = sense_probe()
+    first = probe(tmp_path, SENSE_PROBE)
     assert first.returncode == 0 and first.stdout.strip() == "None", first.stdout + first.stderr
     (lib,) = tmp_path.glob("sense_native-*.so")
-    good = lib.read_bytes()
-    record = lib.with_name(lib.name + ".json")
-    if damage == "truncated":
-        lib.write_bytes(good[:len(good) // 3])
-    elif damage == "empty":
-        lib.write_bytes(b"")
-    elif damage == "garbage":
-        lib.write_bytes(bytes(range(256)) * (len(good) // 256))
-    else:
-        record.unlink()
+    good = damage_library(lib, damage)
     assert native.cache_problem(lib) is not None
-    again = sense_probe()
+    again = probe(tmp_path, SENSE_PROBE)
     assert again.returncode == 0 and again.stdout.strip() == "None", again.stdout + again.stderr
     assert native.cache_problem(lib) is None and lib.read_bytes() == good
     assert not list(tmp_path.glob(".*part*"))
+
 
 # -- design: tracebacks and quiet caps ------------------------------------------------------------
 @pytest.mark.parametrize("argv, message", [

@@ -10,7 +10,6 @@ import ctypes
 import functools
 import hashlib
 import os
-import subprocess
 import sys
 from pathlib import Path
 
@@ -38,7 +37,7 @@ class _Ctx(ctypes.Structure):
 @functools.lru_cache(maxsize=1)
 def _library():
     """The compiled library, or the reason there is none (a string)."""
-    from ..vehicle.native import NativeUnavailable, _commit, _compiler, cache_problem
+    from ..vehicle.native import NativeUnavailable, cache_problem, compile_cached
 
     import mujoco
 
@@ -49,25 +48,9 @@ def _library():
     out = cache_dir() / f"sense_native-{key}.so"
     if cache_problem(out) is not None:  # missing, or not what its record says (damaged): built again
         try:
-            cc = _compiler()
+            compile_cached(SOURCE, out, list(CFLAGS), ["-lm"])  # as the native plant's: synced, with its record
         except NativeUnavailable as e:
             return str(e)
-        out.parent.mkdir(parents=True, exist_ok=True)
-        tmp = out.with_name(f".{out.name}.{os.getpid()}.part")
-        try:
-            res = subprocess.run([cc, *CFLAGS, str(SOURCE), "-o", str(tmp), "-lm"], capture_output=True, text=True,
-                                 timeout=120, check=False)
-        except (OSError, subprocess.TimeoutExpired) as e:
-            tmp.unlink(missing_ok=True)
-            return f"cannot compile {SOURCE.name}: {e}"
-        if res.returncode != 0:
-            tmp.unlink(missing_ok=True)
-            return f"compiling {SOURCE.name} failed: {res.stderr.strip()[:300]}"
-        try:
-            _commit(tmp, out)  # synced, with its record, renamed into place (as the native plant's)
-        except OSError as e:
-            tmp.unlink(missing_ok=True)
-            return f"cannot write {out}: {e.strerror or e}"
     try:
         lib = ctypes.CDLL(str(out))
     except OSError as e:

@@ -84,25 +84,32 @@ def build(force: bool = False) -> Path:
     out = cache_dir() / f"remus_native-{mujoco.__version__}-{key}.so"
     if not force and cache_problem(out) is None:
         return out
+    return compile_cached(SOURCE, out, [*CFLAGS, f"-I{mj / 'include'}"],
+                          [str(libs[0]), f"-Wl,-rpath,{mj}", "-lm"])
+
+
+def compile_cached(source: Path, out: Path, flags: list[str], link: list[str]) -> Path:
+    """Compile ``source`` into the cached library ``out`` (``cc flags source -o out link``) under a
+    temporary name, then commit it with its record (:func:`_commit`); NativeUnavailable naming the
+    problem where there is no compiler, the build fails or the cache cannot be written."""
     out.parent.mkdir(parents=True, exist_ok=True)
     tmp = out.with_name(f".{out.name}.{os.getpid()}.part")
-    cmd = [_compiler(), *CFLAGS, f"-I{mj / 'include'}", str(SOURCE), "-o", str(tmp), str(libs[0]),
-           f"-Wl,-rpath,{mj}", "-lm"]
+    cmd = [_compiler(), *flags, str(source), "-o", str(tmp), *link]
     try:
         res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
     except OSError as e:
         raise NativeUnavailable(f"cannot run the C compiler {cmd[0]}: {e}") from None
     except subprocess.TimeoutExpired:
         tmp.unlink(missing_ok=True)
-        raise NativeUnavailable(f"compiling {SOURCE.name} took over 120 s; gave up") from None
+        raise NativeUnavailable(f"compiling {source.name} took over 120 s; gave up") from None
     if res.returncode != 0:
         tmp.unlink(missing_ok=True)
-        raise NativeUnavailable(f"compiling {SOURCE.name} failed: {res.stderr.strip()[:400]}")
+        raise NativeUnavailable(f"compiling {source.name} failed: {res.stderr.strip()[:400]}")
     try:
         _commit(tmp, out)
     except OSError as e:
         tmp.unlink(missing_ok=True)
-        raise NativeUnavailable(f"cannot write the native library into {out.parent}: {e.strerror or e}") from None
+        raise NativeUnavailable(f"cannot write {out.name} into {out.parent}: {e.strerror or e}") from None
     return out
 
 
