@@ -200,8 +200,6 @@ class NNMRAC(Controller):
         check_choice(self.name, "inputs", st.inputs, tuple(INPUTS))
         check_choice(self.name, "saturation", st.saturation, ("none", "freeze", "hedge"))
         check_choice(self.name, "centre", st.centre, ("rest", "origin"))
-        if not isinstance(st.adapt_bias, bool):
-            raise SettingsError(f"{self.name}: setting 'adapt_bias' must be true or false, got {st.adapt_bias!r}")
         check_positive(self.name, gamma=st.gamma, hidden=st.hidden)
         check_nonnegative(self.name, normalise=st.normalise)
         if st.projection is not None:
