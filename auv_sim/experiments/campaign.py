@@ -205,13 +205,26 @@ def _bounds_mass(normal: list, bounds: list) -> float:
     return float(norm.cdf(b) - norm.cdf(a))
 
 
+def _file_digest(path: Path) -> str:
+    """A file's bytes, digested for a store's inputs ("missing" where it cannot be read)."""
+    try:
+        return hashlib.sha256(path.read_bytes()).hexdigest()[:16]
+    except OSError:
+        return "missing"
+
+
 def input_digests(c: Campaign) -> dict[str, str]:
     """Digests of what a campaign's rows depend on, labelled for messages ("base scenario pid-step")."""
     from ..vehicle.coefficients import resolve
 
+    from auv_sim.controllers.plugins import plugin_file
+
     out = {"spec": c.spec_digest, "version": VERSION, "draws": str(DRAWS_VERSION)}
     sets: set[str] = set()
     weights: set[str] = set()
+    # file plug-ins, by where they load from: a base scenario's from its folder, a [grid] / [vary] one
+    # from the campaign's working folder (a resume elsewhere, or an edited file, changes the rows)
+    plugins: set[Path] = set()
     held = any(k.startswith(_SPEED_KEYS) for k in [*c.vary, *c.grid])
     for base in c.bases:
         sc = _base(base)
@@ -220,17 +233,12 @@ def input_digests(c: Campaign) -> dict[str, str]:
         sets.update(x for x in (sc.plant.coefficients, sc.plant.design) if x != "auto")
         if sc.controller.settings.get("weights") is not None:
             weights.add(str(sc.controller.settings["weights"]))
+        plugins.update(f for f in [plugin_file(sc.controller.name, sc.path.parent if sc.path else None)] if f)
     # every shipped weights file: a [grid] or [vary] of the controller, the plant or its design can
     # reach any of them, and they are small
     from auv_sim.controllers.nn_mrac import WEIGHTS_DIR
 
     weights.update(str(w) for w in WEIGHTS_DIR.glob("*.npz"))
-    from auv_sim.controllers.plugins import plugin_file
-
-    # file plug-ins, by where they load from: a base scenario's from its folder, a [grid] / [vary] one
-    # from the campaign's working folder (a resume elsewhere, or an edited file, changes the rows)
-    plugins = {f for f in (plugin_file(_base(b).controller.name, _base(b).path.parent if _base(b).path else None)
-                           for b in c.bases) if f is not None}
     for key, values in [*c.grid.items(), *((k, d["choice"]) for k, d in c.vary.items() if "choice" in d)]:
         if key in ("plant.coefficients", "plant.design"):
             sets.update(v for v in values if isinstance(v, str) and v != "auto")
@@ -244,15 +252,9 @@ def input_digests(c: Campaign) -> dict[str, str]:
         cs = resolve(name)
         out[f"coefficient set {name}"] = _digest([cs.name, cs.kind, {k: e.value for k, e in cs.entries.items()}])
     for w in sorted(weights):
-        try:
-            out[f"weights {Path(w).name}"] = hashlib.sha256(Path(w).read_bytes()).hexdigest()[:16]
-        except OSError:
-            out[f"weights {Path(w).name}"] = "missing"
+        out[f"weights {Path(w).name}"] = _file_digest(Path(w))
     for f in sorted(plugins):
-        try:
-            out[f"plug-in {f}"] = hashlib.sha256(f.read_bytes()).hexdigest()[:16]
-        except OSError:
-            out[f"plug-in {f}"] = "missing"
+        out[f"plug-in {f}"] = _file_digest(f)
     return out
 
 
