@@ -233,7 +233,9 @@ def input_digests(c: Campaign) -> dict[str, str]:
         sets.update(x for x in (sc.plant.coefficients, sc.plant.design) if x != "auto")
         if sc.controller.settings.get("weights") is not None:
             weights.add(str(sc.controller.settings["weights"]))
-        plugins.update(f for f in [plugin_file(sc.controller.name, sc.path.parent if sc.path else None)] if f)
+        plugin = plugin_file(sc.controller.name, sc.path.parent if sc.path else None)
+        if plugin is not None:
+            plugins.add(plugin)
     # every shipped weights file: a [grid] or [vary] of the controller, the plant or its design can
     # reach any of them, and they are small
     from auv_sim.controllers.nn_mrac import WEIGHTS_DIR
